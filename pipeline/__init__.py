@@ -1,0 +1,1 @@
+"""KneeTrack's knee-angle pipeline: pure numpy/scipy/numba, no web, never imports ``app``."""
