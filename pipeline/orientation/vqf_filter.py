@@ -1,0 +1,148 @@
+"""Adapter around the ``vqf`` package behind the ``OrientationFilter`` protocol.
+
+VQF: D. Laidig, T. Seel, "VQF: Highly Accurate IMU Orientation Estimation with Bias Estimation and
+Magnetic Disturbance Rejection", Information Fusion 91:187-204, 2023, doi:10.1016/j.inffus.2022.10.014.
+The C++ implementation (``vqf.VQF``) is used; its earth frame is ENU (z up, the 9D heading puts the
+horizontal magnetic field along +y), its quaternion is sensor → earth wxyz, i.e. ``q_earth_sensor``.
+
+Adapter decisions (checked against the installed vqf 2.1.2 sources):
+- VQF needs a fixed sample time, so it is built with ``1 / rate_hz``. Each sample's ``dt`` is validated but
+  **not used**: irregular time steps are treated as nominal ones (for data with strongly irregular
+  timestamps, resample first or use AQUA, which integrates the actual ``dt``).
+- VQF ignores an all-zero magnetometer vector (``VQF::updateMag`` returns early for [0 0 0]). A missing
+  sample (``None`` online, an all-NaN row in a batch) is therefore passed as zeros, which makes
+  ``updateBatch`` with zero rows identical to per-sample ``update`` without magnetometer.
+- For a magnetometer at a lower rate than the gyroscope, set ``VqfParams.mag_rate_hz`` so that VQF's
+  magnetometer coefficients (``magTs``) and timers use the true interval.
+- ``quat`` is always VQF's 9D quaternion; without magnetometer samples its heading offset ``delta`` stays 0
+  and it equals the 6D quaternion exactly.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import vqf
+from numpy.typing import ArrayLike
+
+from pipeline.orientation.base import FloatArray, check_batch, check_dt, check_vec3
+
+
+class VqfParamsError(ValueError):
+    """A VqfParams field is out of range."""
+
+
+@dataclass(frozen=True, slots=True)
+class VqfParams:
+    """The VQF settings KneeTrack exposes (names mirror vqf's camelCase ones; defaults are vqf's).
+
+    Attributes:
+        tau_acc: s, accelerometer low-pass time constant (``tauAcc``).
+        tau_mag: s, magnetometer correction time constant (``tauMag``).
+        motion_bias_est: estimate the gyroscope bias during motion (``motionBiasEstEnabled``).
+        rest_bias_est: estimate the gyroscope bias at rest (``restBiasEstEnabled``).
+        mag_dist_rejection: magnetic disturbance rejection (``magDistRejectionEnabled``).
+        mag_rate_hz: magnetometer rate if lower than the gyroscope rate; None = same rate.
+    """
+
+    tau_acc: float = 3.0
+    tau_mag: float = 9.0
+    motion_bias_est: bool = True
+    rest_bias_est: bool = True
+    mag_dist_rejection: bool = True
+    mag_rate_hz: float | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("tau_acc", "tau_mag"):
+            v = getattr(self, name)
+            if not (v >= 0.0 and math.isfinite(v)):
+                raise VqfParamsError(f"VqfParams.{name} must be >= 0 and finite, got {v!r}")
+        if self.mag_rate_hz is not None and not (self.mag_rate_hz > 0.0 and math.isfinite(self.mag_rate_hz)):
+            raise VqfParamsError(
+                f"VqfParams.mag_rate_hz must be positive and finite or None, got {self.mag_rate_hz!r}"
+            )
+
+
+class VqfFilter:
+    """VQF for one IMU; implements ``OrientationFilter`` (see the module docstring for the adapter rules).
+
+    Args:
+        params: settings, defaults to ``VqfParams()``.
+        rate_hz: nominal gyroscope/accelerometer sample rate, Hz.
+    """
+
+    def __init__(self, params: VqfParams | None = None, *, rate_hz: float) -> None:
+        if not (rate_hz > 0.0 and math.isfinite(rate_hz)):
+            raise VqfParamsError(f"rate_hz must be positive and finite, got {rate_hz!r}")
+        self.params = params if params is not None else VqfParams()
+        self.rate_hz = float(rate_hz)
+        p = self.params
+        mag_ts = -1.0 if p.mag_rate_hz is None else 1.0 / p.mag_rate_hz
+        self._vqf: Any = vqf.VQF(
+            1.0 / self.rate_hz,
+            -1.0,
+            mag_ts,
+            tauAcc=p.tau_acc,
+            tauMag=p.tau_mag,
+            motionBiasEstEnabled=p.motion_bias_est,
+            restBiasEstEnabled=p.rest_bias_est,
+            magDistRejectionEnabled=p.mag_dist_rejection,
+        )
+        self._zero3 = np.zeros(3)
+        self._initialized = False
+
+    def reset(self) -> None:
+        """Forget all state (VQF ``resetState``)."""
+        self._vqf.resetState()
+        self._initialized = False
+
+    @property
+    def quat(self) -> FloatArray:
+        """(4,) current q_earth_sensor wxyz (VQF 9D quaternion)."""
+        return np.asarray(self._vqf.getQuat9D(), dtype=np.float64)
+
+    @property
+    def initialized(self) -> bool:
+        return self._initialized
+
+    @property
+    def mag_disturbed(self) -> bool:
+        """VQF's magnetic disturbance flag after the last step."""
+        return bool(self._vqf.getMagDistDetected())
+
+    @property
+    def rest_detected(self) -> bool:
+        return bool(self._vqf.getRestDetected())
+
+    @property
+    def bias(self) -> FloatArray:
+        """(3,) rad/s, VQF's gyroscope bias estimate, sensor frame."""
+        b, _sigma = self._vqf.getBiasEstimate()
+        return np.asarray(b, dtype=np.float64)
+
+    def update(self, gyr: ArrayLike, acc: ArrayLike, mag: ArrayLike | None, dt: float) -> FloatArray:
+        """One sample: gyr (3,) rad/s, acc (3,) m/s², mag (3,) or None, dt s (validated, not used)."""
+        g = check_vec3(gyr, "gyr")
+        a = check_vec3(acc, "acc")
+        m = self._zero3 if mag is None else check_vec3(mag, "mag")
+        check_dt(dt)
+        self._vqf.update(g, a, m)
+        if np.any(a != 0.0):
+            self._initialized = True
+        return self.quat
+
+    def update_batch(
+        self, gyr: ArrayLike, acc: ArrayLike, mag: ArrayLike | None, dt: ArrayLike
+    ) -> FloatArray:
+        """N samples; NaN magnetometer rows are passed as zeros (ignored by VQF). Returns (N, 4)."""
+        g, a, m, _d = check_batch(gyr, acc, mag, dt)
+        if g.shape[0] == 0:
+            return np.empty((0, 4))
+        m0 = np.zeros_like(g) if m is None else np.where(np.isnan(m), 0.0, m)
+        out = self._vqf.updateBatch(g, a, np.ascontiguousarray(m0))
+        if np.any(a != 0.0):
+            self._initialized = True
+        return np.asarray(out["quat9D"], dtype=np.float64)
