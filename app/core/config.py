@@ -1,0 +1,55 @@
+"""The one configuration object: every setting comes from here (env prefix ``KNEE_``)."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field, model_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    """Server settings, read from the environment (``KNEE_DATABASE_URL``, ``KNEE_PORT``, ...) or ``.env``."""
+
+    model_config = SettingsConfigDict(env_prefix="KNEE_", env_file=".env", extra="ignore")
+
+    data_dir: Path = Field(default=Path("data"), description="Folder for the SQLite file and uploads.")
+    database_url: str = Field(
+        default="",
+        description="SQLAlchemy URL; empty means sqlite:///<data_dir>/kneetrack.db. PostgreSQL works too.",
+    )
+    host: str = "127.0.0.1"
+    port: int = Field(default=8000, ge=0, le=65535)
+    default_source: Literal["simulator", "none"] = Field(
+        default="simulator",
+        description="'simulator' creates and starts one demo simulated session at start-up.",
+    )
+    demo_exercise: str = "squats"
+    worker_processes: int = Field(
+        default=2,
+        ge=0,
+        le=64,
+        description="Pipeline host processes; 0 runs the pipelines in one thread of the server process.",
+    )
+    migrate_on_start: bool = True
+    frontend_dir: Path = Path("frontend")
+    viewer_queue_len: int = Field(default=64, ge=1, description="Messages buffered per WebSocket viewer.")
+    log_level: str = "info"
+
+    @model_validator(mode="after")
+    def _default_database_url(self) -> Settings:
+        if not self.database_url:
+            self.database_url = f"sqlite:///{(self.data_dir / 'kneetrack.db').as_posix()}"
+        return self
+
+    @property
+    def upload_dir(self) -> Path:
+        return self.data_dir / "uploads"
+
+
+@lru_cache(maxsize=1)
+def get_settings() -> Settings:
+    """The process-wide settings (tests build their own ``Settings`` and pass it to ``create_app``)."""
+    return Settings()
