@@ -249,8 +249,9 @@ def to_rotvec(q: ArrayLike) -> FloatArray:
     angle = 2.0 * np.arctan2(s, a[..., :1])
     small = s < _SMALL_ANGLE
     safe_s = np.where(small, 1.0, s)
-    # θ / sin(θ/2) → 2 / w as θ → 0
-    k = np.where(small, 2.0 / a[..., :1], angle / safe_s)
+    # θ / sin(θ/2) → 2 / w as θ → 0 (then w ≈ 1, so the division is safe)
+    safe_w = np.where(small, a[..., :1], 1.0)
+    k = np.where(small, 2.0 / safe_w, angle / safe_s)
     return k * v
 
 
@@ -268,12 +269,11 @@ def from_axis_angle(axis: ArrayLike, angle: ArrayLike) -> FloatArray:
     n = np.linalg.norm(ax, axis=-1, keepdims=True)
     if np.any(~(n > 0.0)):
         raise ValueError("axis must be non-zero")
-    ang = np.asarray(angle, dtype=np.float64)[..., None]
-    half = 0.5 * ang
-    return np.concatenate(
-        np.broadcast_arrays(np.cos(half), np.sin(half) * ax / n),
-        axis=-1,
-    )
+    ang = np.asarray(angle, dtype=np.float64)
+    lead = np.broadcast_shapes(ax.shape[:-1], ang.shape)
+    half = 0.5 * np.broadcast_to(ang, lead)[..., None]
+    unit = np.broadcast_to(ax / n, (*lead, 3))
+    return np.concatenate((np.cos(half), np.sin(half) * unit), axis=-1)
 
 
 def rotz(angle: ArrayLike) -> FloatArray:
