@@ -1,0 +1,427 @@
+"""Knee flexion angle from the axis and the two orientations (thesis 3.6, eq. 3.9), online.
+
+Per sample, with Rₙ = q_earth_sensorₙ as matrices and the current axis estimate j1, j2:
+
+1. **Relative heading from the hinge** (cf. Laidig, Schauer & Seel 2017): without a magnetometer, or
+   in a disturbed field, the two sensors' headings drift apart. R1 j1 and R2 j2 must point the same
+   way in the horizontal plane, so δ = heading(R1 j1) − heading(R2 j2) is low-passed on the *doubled*
+   angle (sign-free, weighted by how horizontal the axis is); R2 is replaced by Rz(δ) R2.
+2. **Branch**: δ is known modulo π. The branch (δ or δ + π) is the one under which the relative angular
+   rate is parallel to the axis, ‖(R1 g1 − Rz(δ) R2 g2) × R1 j1‖ small, averaged over seconds, with
+   hysteresis. j2's sign s then follows from the 3-D agreement of R1 j1 and Rz(δ) R2 j2.
+3. **Eq. 3.9**: α_m = signed angle between R1(j1 × c) and Rz(δ)R2(s j2 × c) about the joint axis;
+   α = f·(α_m − α_m(zero pose)). The zero-pose term is re-evaluated with the current axis, so a
+   refined axis never leaves a stale bias. f = ±1 makes flexion positive (the knee flexes much
+   further than it hyper-extends from the zero pose).
+4. **Gyro fusion** (CMR with gyro integration, thesis 2.3.2): α̇ = f·(s j2·g2 − j1·g1), integrated
+   and pulled towards the eq.-3.9 angle with time constant τ (complementary filter).
+
+The zero pose (a pose of known angle, standing straight = 0°) is set explicitly (a request averaged
+over the current or last still window) or automatically from the first still period at the start.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+# --- configuration indices ---
+K_HEADING_TAU = 0
+K_HEADING_TAU_MIN = 1
+K_BRANCH_TAU = 2
+K_BRANCH_RATIO = 3
+K_FUSION_TAU = 4
+K_STILL_GYR = 5
+K_STILL_ACC = 6
+K_ZP_WINDOW = 7
+K_ZP_AUTO = 8
+K_ZP_AUTO_WITHIN = 9
+K_FLEX_LOCK = 10
+K_MAX_DT = 11
+K_FUSION_TAU_UNCONV = 12
+K_CONV_HINT = 13  # rad, the axis filter's convergence spread
+N_KCFG = 14
+
+# --- state indices ---
+A_T = 0  # s since the first sample
+A_HC_C = 1  # low-passed weighted cos 2δ
+A_HC_S = 2  # low-passed weighted sin 2δ
+A_DELTA = 3  # rad, principal value of δ (mod π)
+A_BRANCH = 4  # 0 or 1 (δ + branch·π)
+A_E0 = 5  # branch residual EMAs
+A_E1 = 6
+A_SIGN = 7  # s, ±1
+A_ALPHA = 8  # fused output angle, rad
+A_ALPHA_INIT = 9
+A_FLEX = 10  # f, ±1
+A_FLEX_POS = 11  # largest positive / negative excursion of α_m − α_m0 (rad)
+A_FLEX_NEG = 12
+A_FLEX_LOCKED = 13
+A_ZERO_KIND = 14  # 0 none, 1 first sample, 2 automatic, 3 explicit
+A_ZERO_REQ = 15  # 1: set the zero pose at the next sample
+A_CUR_N = 16  # samples in the current still window
+A_CUR_T0 = 17
+A_LAST_N = 18
+A_AUTO_ACTIVE = 19  # auto zero pose follows the current still window
+A_BIAS = 20  # reported zero-pose bias, deg
+A_STILL = 21
+A_PREV_T = 22
+A_DELTA_FULL = 23  # δ + branch·π, rad
+A_T_CONV = 24  # s since the axis converged (0 while not converged)
+N_ASTATE = 25
+
+# quaternion rows in the (6, 4) array `zq`
+ZQ1 = 0  # zero pose q1, q2
+ZQ2 = 1
+CUR1 = 2  # sums over the current still window
+CUR2 = 3
+LAST1 = 4  # sums over the last completed still window
+LAST2 = 5
+
+EV_ZERO_POSE = 16
+EV_BRANCH = 32
+
+
+@dataclass(frozen=True, slots=True)
+class AngleParams:
+    """Angle stage tuning; times in s, rates rad/s, acc m/s², angles deg."""
+
+    heading_tau_s: float = 2.0
+    heading_tau_min_s: float = 0.3  # fast start: τ grows from this to heading_tau_s
+    branch_tau_s: float = 3.0
+    branch_switch_ratio: float = 0.6  # switch when the other branch's residual is below this share
+    fusion_tau_s: float = 0.3
+    fusion_tau_unconverged_s: float = 2.0  # trust the gyro more while the axis is uncertain
+    still_gyro_rad_s: float = 0.15
+    still_acc_m_s2: float = 0.6  # | ‖acc‖ − g | below this for both sensors
+    zero_pose_window_s: float = 1.0
+    auto_zero_pose: bool = True
+    auto_zero_pose_within_s: float = 5.0
+    flexion_lock_deg: float = 30.0
+    max_dt_s: float = 0.05
+
+    def to_array(self) -> FloatArray:
+        c = np.zeros(N_KCFG)
+        c[K_HEADING_TAU] = self.heading_tau_s
+        c[K_HEADING_TAU_MIN] = self.heading_tau_min_s
+        c[K_BRANCH_TAU] = self.branch_tau_s
+        c[K_BRANCH_RATIO] = self.branch_switch_ratio
+        c[K_FUSION_TAU] = self.fusion_tau_s
+        c[K_STILL_GYR] = self.still_gyro_rad_s
+        c[K_STILL_ACC] = self.still_acc_m_s2
+        c[K_ZP_WINDOW] = self.zero_pose_window_s
+        c[K_ZP_AUTO] = 1.0 if self.auto_zero_pose else 0.0
+        c[K_ZP_AUTO_WITHIN] = self.auto_zero_pose_within_s
+        c[K_FLEX_LOCK] = math.radians(self.flexion_lock_deg)
+        c[K_MAX_DT] = self.max_dt_s
+        c[K_FUSION_TAU_UNCONV] = self.fusion_tau_unconverged_s
+        c[K_CONV_HINT] = math.radians(5.0)
+        return c
+
+
+def new_angle_state() -> tuple[FloatArray, FloatArray]:
+    """Fresh (scalar state (N_ASTATE,), quaternion rows (6, 4)) for the angle stage."""
+    st = np.zeros(N_ASTATE)
+    st[A_SIGN] = 1.0
+    st[A_FLEX] = 1.0
+    st[A_PREV_T] = math.nan
+    zq = np.zeros((6, 4))
+    zq[ZQ1, 0] = zq[ZQ2, 0] = 1.0
+    return st, zq
+
+
+@nb.njit(cache=True)
+def quat_to_matrix(q: FloatArray, r: FloatArray) -> None:
+    """r (3, 3) := rotation matrix of the unit quaternion q (4,) wxyz (R v_sensor = v_earth)."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    r[0, 0] = 1.0 - 2.0 * (y * y + z * z)
+    r[0, 1] = 2.0 * (x * y - w * z)
+    r[0, 2] = 2.0 * (x * z + w * y)
+    r[1, 0] = 2.0 * (x * y + w * z)
+    r[1, 1] = 1.0 - 2.0 * (x * x + z * z)
+    r[1, 2] = 2.0 * (y * z - w * x)
+    r[2, 0] = 2.0 * (x * z - w * y)
+    r[2, 1] = 2.0 * (y * z + w * x)
+    r[2, 2] = 1.0 - 2.0 * (x * x + y * y)
+
+
+@nb.njit(cache=True)
+def _matvec(r: FloatArray, v: FloatArray, out: FloatArray) -> None:
+    for i in range(3):
+        out[i] = r[i, 0] * v[0] + r[i, 1] * v[1] + r[i, 2] * v[2]
+
+
+@nb.njit(cache=True)
+def _rotz(angle: float, v: FloatArray, out: FloatArray) -> None:
+    c, s = math.cos(angle), math.sin(angle)
+    x, y = v[0], v[1]
+    out[0] = c * x - s * y
+    out[1] = s * x + c * y
+    out[2] = v[2]
+
+
+@nb.njit(cache=True)
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@nb.njit(cache=True)
+def _c_vector(j: FloatArray, c: FloatArray) -> None:
+    """c := unit vector ⟂ j built from the basis axis least aligned with j (eq. 3.9's arbitrary c)."""
+    k = 0
+    if abs(j[1]) < abs(j[k]):
+        k = 1
+    if abs(j[2]) < abs(j[k]):
+        k = 2
+    e0, e1, e2 = 0.0, 0.0, 0.0
+    if k == 0:
+        e0 = 1.0
+    elif k == 1:
+        e1 = 1.0
+    else:
+        e2 = 1.0
+    cx = j[1] * e2 - j[2] * e1
+    cy = j[2] * e0 - j[0] * e2
+    cz = j[0] * e1 - j[1] * e0
+    n = math.sqrt(cx * cx + cy * cy + cz * cz)
+    c[0], c[1], c[2] = cx / n, cy / n, cz / n
+
+
+@nb.njit(cache=True)
+def eq39_angle(r1: FloatArray, r2c: FloatArray, j1: FloatArray, j2s: FloatArray, work: FloatArray) -> float:
+    """α_m (rad): signed angle from R1(j1×c₁) to R2c(j2s×c₂) about the mean earth axis (eq. 3.9).
+
+    ``r2c`` is the heading-corrected sensor-2 orientation, ``j2s`` = s·j2 signed so R1 j1 ≈ R2c j2s.
+    ``work`` is a (6, 3) scratch array.
+    """
+    c1, c2, v1, v2, a, tmp = work[0], work[1], work[2], work[3], work[4], work[5]
+    _c_vector(j1, c1)
+    _c_vector(j2s, c2)
+    tmp[0] = j1[1] * c1[2] - j1[2] * c1[1]
+    tmp[1] = j1[2] * c1[0] - j1[0] * c1[2]
+    tmp[2] = j1[0] * c1[1] - j1[1] * c1[0]
+    _matvec(r1, tmp, v1)
+    tmp[0] = j2s[1] * c2[2] - j2s[2] * c2[1]
+    tmp[1] = j2s[2] * c2[0] - j2s[0] * c2[2]
+    tmp[2] = j2s[0] * c2[1] - j2s[1] * c2[0]
+    _matvec(r2c, tmp, v2)
+    _matvec(r1, j1, a)
+    _matvec(r2c, j2s, tmp)
+    for i in range(3):
+        a[i] += tmp[i]
+    na = math.sqrt(a[0] ** 2 + a[1] ** 2 + a[2] ** 2)
+    if na < 1e-9:
+        return 0.0
+    cx = v1[1] * v2[2] - v1[2] * v2[1]
+    cy = v1[2] * v2[0] - v1[0] * v2[2]
+    cz = v1[0] * v2[1] - v1[1] * v2[0]
+    sin_part = (cx * a[0] + cy * a[1] + cz * a[2]) / na
+    cos_part = v1[0] * v2[0] + v1[1] * v2[1] + v1[2] * v2[2]
+    return math.atan2(sin_part, cos_part)
+
+
+@nb.njit(cache=True)
+def _accumulate(zq: FloatArray, row: int, q: FloatArray) -> None:
+    ref = zq[row]
+    d = ref[0] * q[0] + ref[1] * q[1] + ref[2] * q[2] + ref[3] * q[3]
+    sgn = -1.0 if d < 0.0 else 1.0
+    for k in range(4):
+        ref[k] += sgn * q[k]
+
+
+@nb.njit(cache=True)
+def _set_zero(zq: FloatArray, src1: int, src2: int) -> None:
+    for row_out, row_in in ((ZQ1, src1), (ZQ2, src2)):
+        n = math.sqrt(zq[row_in, 0] ** 2 + zq[row_in, 1] ** 2 + zq[row_in, 2] ** 2 + zq[row_in, 3] ** 2)
+        for k in range(4):
+            zq[row_out, k] = zq[row_in, k] / n
+
+
+@nb.njit(cache=True)
+def is_still(cfg: FloatArray, g1: FloatArray, g2: FloatArray, a1: FloatArray, a2: FloatArray) -> bool:
+    """Both sensors still: small rates and specific force close to gravity."""
+    lim = cfg[K_STILL_GYR]
+    if g1[0] ** 2 + g1[1] ** 2 + g1[2] ** 2 > lim * lim or g2[0] ** 2 + g2[1] ** 2 + g2[2] ** 2 > lim * lim:
+        return False
+    n1 = math.sqrt(a1[0] ** 2 + a1[1] ** 2 + a1[2] ** 2)
+    n2 = math.sqrt(a2[0] ** 2 + a2[1] ** 2 + a2[2] ** 2)
+    return bool(abs(n1 - 9.81) < cfg[K_STILL_ACC] and abs(n2 - 9.81) < cfg[K_STILL_ACC])
+
+
+@nb.njit(cache=True)
+def track_zero_pose(
+    cfg: FloatArray, st: FloatArray, zq: FloatArray, t: float, still: bool, q1: FloatArray, q2: FloatArray
+) -> int:
+    """Still-window bookkeeping, automatic and requested zero pose. Returns EV_ZERO_POSE or 0."""
+    events = 0
+    dt_nominal = 0.01
+    if still:
+        if st[A_CUR_N] == 0.0:
+            st[A_CUR_T0] = t
+            zq[CUR1, :] = 0.0
+            zq[CUR2, :] = 0.0
+            zq[CUR1, 0] = 1e-9  # reference for sign alignment
+            zq[CUR2, 0] = 1e-9
+        _accumulate(zq, CUR1, q1)
+        _accumulate(zq, CUR2, q2)
+        st[A_CUR_N] += 1.0
+    else:
+        if st[A_CUR_N] > 0.0 and t - st[A_CUR_T0] >= 0.3:
+            zq[LAST1, :] = zq[CUR1, :]
+            zq[LAST2, :] = zq[CUR2, :]
+            st[A_LAST_N] = st[A_CUR_N]
+        st[A_CUR_N] = 0.0
+        st[A_AUTO_ACTIVE] = 0.0
+    cur_dur = t - st[A_CUR_T0] + dt_nominal if st[A_CUR_N] > 0.0 else 0.0
+
+    if st[A_ZERO_KIND] == 0.0:  # until told otherwise, the first pose is zero
+        zq[ZQ1, :] = q1
+        zq[ZQ2, :] = q2
+        st[A_ZERO_KIND] = 1.0
+        events |= EV_ZERO_POSE
+    if st[A_ZERO_REQ] != 0.0:
+        st[A_ZERO_REQ] = 0.0
+        if st[A_CUR_N] > 0.0 and cur_dur >= 0.3:
+            _set_zero(zq, CUR1, CUR2)
+        elif st[A_LAST_N] > 0.0:
+            _set_zero(zq, LAST1, LAST2)
+        else:
+            zq[ZQ1, :] = q1
+            zq[ZQ2, :] = q2
+        st[A_ZERO_KIND] = 3.0
+        st[A_AUTO_ACTIVE] = 0.0
+        events |= EV_ZERO_POSE
+    elif cfg[K_ZP_AUTO] != 0.0 and st[A_ZERO_KIND] <= 2.0 and st[A_CUR_N] > 0.0:
+        started_early = st[A_CUR_T0] <= cfg[K_ZP_AUTO_WITHIN]
+        if st[A_ZERO_KIND] == 1.0 and started_early and cur_dur >= cfg[K_ZP_WINDOW]:
+            st[A_ZERO_KIND] = 2.0
+            st[A_AUTO_ACTIVE] = 1.0
+            events |= EV_ZERO_POSE
+        if st[A_AUTO_ACTIVE] != 0.0:
+            _set_zero(zq, CUR1, CUR2)
+    if events:
+        st[A_ALPHA_INIT] = 0.0
+        st[A_FLEX_POS] = 0.0
+        st[A_FLEX_NEG] = 0.0
+    return events
+
+
+@nb.njit(cache=True)
+def heading_and_branch(
+    cfg: FloatArray, st: FloatArray, r1: FloatArray, r2: FloatArray, j1: FloatArray, j2: FloatArray,
+    g1: FloatArray, g2: FloatArray, dt: float, moving: bool, converged: bool, work: FloatArray,
+) -> int:  # fmt: skip
+    """Update the hinge-based relative heading δ and its branch. Returns EV_BRANCH on a switch.
+
+    Both low-passes run fast while the axis is not converged (old δ from a wrong axis is worthless)
+    and slow down to their full time constants over the seconds after convergence.
+    """
+    st[A_T_CONV] = st[A_T_CONV] + dt if converged else 0.0
+    h1, h2, u1, u2, u2b, tmp = work[0], work[1], work[2], work[3], work[4], work[5]
+    _matvec(r1, j1, h1)
+    _matvec(r2, j2, h2)
+    n1 = math.hypot(h1[0], h1[1])
+    n2 = math.hypot(h2[0], h2[1])
+    wgt = n1 * n2
+    if wgt > 1e-6:
+        d2 = 2.0 * (math.atan2(h1[1], h1[0]) - math.atan2(h2[1], h2[0]))
+        tau = min(cfg[K_HEADING_TAU], cfg[K_HEADING_TAU_MIN] + 0.5 * st[A_T_CONV])
+        a = min(1.0, dt / tau)
+        st[A_HC_C] += a * (wgt * math.cos(d2) - st[A_HC_C])
+        st[A_HC_S] += a * (wgt * math.sin(d2) - st[A_HC_S])
+        st[A_DELTA] = 0.5 * math.atan2(st[A_HC_S], st[A_HC_C])
+    events = 0
+    if moving:
+        _matvec(r1, g1, u1)
+        _matvec(r2, g2, u2)
+        na = math.sqrt(h1[0] ** 2 + h1[1] ** 2 + h1[2] ** 2)
+        a = min(1.0, dt / min(cfg[K_BRANCH_TAU], 0.5 + st[A_T_CONV]))
+        for b in range(2):
+            _rotz(st[A_DELTA] + b * math.pi, u2, u2b)
+            for k in range(3):
+                tmp[k] = u1[k] - u2b[k]
+            cx = (tmp[1] * h1[2] - tmp[2] * h1[1]) / na
+            cy = (tmp[2] * h1[0] - tmp[0] * h1[2]) / na
+            cz = (tmp[0] * h1[1] - tmp[1] * h1[0]) / na
+            e = cx * cx + cy * cy + cz * cz
+            st[A_E0 + b] += a * (e - st[A_E0 + b])
+        cur = int(st[A_BRANCH])
+        other = 1 - cur
+        if st[A_E0 + other] < cfg[K_BRANCH_RATIO] * st[A_E0 + cur] and st[A_E0 + cur] > 1e-4:
+            st[A_BRANCH] = float(other)
+            events |= EV_BRANCH
+    st[A_DELTA_FULL] = st[A_DELTA] + st[A_BRANCH] * math.pi
+    return events
+
+
+@nb.njit(cache=True)
+def angle_step(
+    cfg: FloatArray, st: FloatArray, zq: FloatArray, r1: FloatArray, r2: FloatArray,
+    j1: FloatArray, j2: FloatArray, g1: FloatArray, g2: FloatArray, dt: float, converged: bool,
+    spread_rad: float, r2c: FloatArray, rz: FloatArray, qtmp: FloatArray, work: FloatArray, j2s: FloatArray,
+) -> int:  # fmt: skip
+    """Eq. 3.9 + zero pose + flexion sign + gyro fusion; writes st[A_ALPHA] (rad) and st[A_BIAS] (deg)."""
+    events = 0
+    dl = st[A_DELTA_FULL]
+    c, s = math.cos(dl), math.sin(dl)
+    rz[0, 0], rz[0, 1], rz[0, 2] = c, -s, 0.0
+    rz[1, 0], rz[1, 1], rz[1, 2] = s, c, 0.0
+    rz[2, 0], rz[2, 1], rz[2, 2] = 0.0, 0.0, 1.0
+    r2c[:, :] = rz @ r2
+    # j2's sign from the 3-D agreement of the two earth axes
+    h1, h2 = work[0], work[1]
+    _matvec(r1, j1, h1)
+    _matvec(r2c, j2, h2)
+    dot = h1[0] * h2[0] + h1[1] * h2[1] + h1[2] * h2[2]
+    sign = st[A_SIGN]
+    if abs(dot) > 0.2:
+        new_sign = 1.0 if dot > 0.0 else -1.0
+        if new_sign != sign:
+            events |= EV_BRANCH
+            sign = new_sign
+            st[A_SIGN] = sign
+    for k in range(3):
+        j2s[k] = sign * j2[k]
+    alpha_m = eq39_angle(r1, r2c, j1, j2s, work)
+    # zero pose, evaluated with today's axis and heading
+    rzero1 = np.empty((3, 3))
+    rzero2 = np.empty((3, 3))
+    quat_to_matrix(zq[ZQ1], rzero1)
+    quat_to_matrix(zq[ZQ2], qtmp)
+    rzero2[:, :] = rz @ qtmp
+    alpha_0 = eq39_angle(rzero1, rzero2, j1, j2s, work)
+    meas = _wrap(alpha_m - alpha_0)
+
+    if spread_rad < 3.0 * cfg[K_CONV_HINT]:
+        st[A_FLEX_POS] = max(st[A_FLEX_POS], meas)
+        st[A_FLEX_NEG] = max(st[A_FLEX_NEG], -meas)
+        if st[A_FLEX_LOCKED] == 0.0:
+            # decide once, on decisive evidence only: a symmetric motion never flips the sign
+            big = max(st[A_FLEX_POS], st[A_FLEX_NEG])
+            small = min(st[A_FLEX_POS], st[A_FLEX_NEG])
+            if big > cfg[K_FLEX_LOCK] and small < 0.5 * big:
+                st[A_FLEX_LOCKED] = 1.0
+                f = 1.0 if st[A_FLEX_POS] >= st[A_FLEX_NEG] else -1.0
+                if f != st[A_FLEX]:
+                    st[A_FLEX] = f
+                    events |= EV_BRANCH
+    f = st[A_FLEX]
+    target = f * meas
+    if events or st[A_ALPHA_INIT] == 0.0:
+        st[A_ALPHA] = target
+        st[A_ALPHA_INIT] = 1.0
+    else:
+        rate = f * (
+            j2s[0] * g2[0] + j2s[1] * g2[1] + j2s[2] * g2[2] - (j1[0] * g1[0] + j1[1] * g1[1] + j1[2] * g1[2])
+        )
+        pred = st[A_ALPHA] + dt * rate
+        k = min(1.0, dt / (cfg[K_FUSION_TAU] if converged else cfg[K_FUSION_TAU_UNCONV]))
+        st[A_ALPHA] = pred + k * _wrap(target - pred)
+    st[A_BIAS] = -math.degrees(f * alpha_0)
+    return events

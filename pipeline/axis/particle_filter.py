@@ -1,0 +1,335 @@
+"""Sequential importance sampling of the knee axis (thesis 3.4) with the machinery of thesis 3.4.3.
+
+State: one particle is a pair of unit vectors (j1 in sensor-1 coordinates, j2 in sensor-2 coordinates);
+the thesis's (θ1, φ1, θ2, φ2) are the spherical coordinates of the same pair. The process model is
+static, x_k = x_{k-1} + N(0, σ²) (eq. 3.4); as measured in the feasibility study, the noise is applied
+only when particles are resampled (*separate roughening*), which keeps the cloud smooth and is cheap.
+
+Per informative sample (either gyro moving): log-weights += tempered log-likelihood of the measurement
+model; ESS = 1/Σw² (eq. 3.8) below a fraction of N triggers residual systematic resampling, then
+roughening of the resampled particles with a Gordon-style scale K·E·N^(-1/d) (E the cloud's current
+angular spread, d = 4). Divergence: the best particle's normalised residual, averaged over the last
+seconds of motion, above a threshold ⇒ re-initialisation (a sensor slipped or was re-strapped).
+
+What the thesis leaves open, handled here:
+- j and −j satisfy the constraint alike: the estimate is the principal eigenvector of Σ wᵢ jᵢ jᵢᵀ,
+  power-iterated from the previous estimate so its sign is continuous over time;
+- convergence from nothing within seconds: an annealed (wider) likelihood for the first seconds of
+  motion and a warm start that injects particles around the dominant direction of each gyroscope;
+- rate independence: the log-likelihood is scaled by dt / dt_ref, so evidence accrues per second,
+  not per sample, at 40-300 Hz alike.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+from numpy.typing import NDArray
+
+from pipeline.axis.model import MODEL_NAMES, SEEL, seel_loglik, thesis_loglik
+from pipeline.axis.resampling import RESAMPLING_SCHEMES, effective_sample_size, resample
+from pipeline.axis.sphere import dominant_direction, draw_around, draw_uniform, principal_axis
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+# --- indices into the float64 configuration array (built by AxisParams.to_array) ---
+C_MODEL = 0
+C_SIGMA0 = 1
+C_KAPPA = 2
+C_ANNEAL_GAIN = 3
+C_ANNEAL_TAU = 4
+C_DT_REF = 5
+C_ESS_FRAC = 6
+C_ROUGH_K = 7
+C_ROUGH_MIN = 8
+C_ROUGH_MAX = 9
+C_DIV_THRESH = 10
+C_DIV_TAU = 11
+C_DIV_MIN_MOTION = 12
+C_WARM_FRAC = 13
+C_WARM_SIGMA = 14
+C_WARM_MIN_DOM = 15
+C_WARM_TAU = 16
+C_WARM_WINDOW = 17
+C_CONV_SPREAD = 18
+C_SCHEME = 19
+C_STILL_GYR = 20
+C_MAX_DT = 21
+N_CFG = 22
+
+# --- indices into the float64 scalar state array ---
+S_T_MOTION = 0  # s of informative motion since (re)initialisation
+S_DIV = 1  # divergence statistic (EMA of best normalised squared residual)
+S_SPREAD1 = 2  # rad
+S_SPREAD2 = 3  # rad
+S_RESAMPLES = 4
+S_REINITS = 5
+S_CONVERGED = 6  # 0/1
+S_DOM1 = 7  # dominance λmax/trace of the gyro second moment, sensor 1
+S_DOM2 = 8
+S_LAST_BEST = 9  # last best normalised squared residual
+N_STATE = 10
+
+# --- event bits returned by axis_step ---
+EV_REINIT = 1
+EV_RESAMPLED = 2
+EV_CONVERGED = 4
+EV_SKIPPED = 8
+
+
+@dataclass(frozen=True, slots=True)
+class AxisParams:
+    """Tuning of the axis particle filter. Rates in rad/s, times in s, angles in degrees.
+
+    The defaults are physical scales, not fits to one recording: σ₀ covers gyro noise and small
+    model error, κ the share of the rate lost to soft tissue and non-hinge motion.
+    """
+
+    n_particles: int = 300
+    model: str = "seel"
+    resampling: str = "residual_systematic"
+    sigma0_rad_s: float = 0.05
+    kappa: float = 0.1
+    anneal_gain: float = 3.0  # σ is (1 + gain·exp(-t/τ)) wider at first
+    anneal_tau_s: float = 1.5
+    dt_ref_s: float = 0.01  # log-likelihood scaled by dt/dt_ref
+    ess_fraction: float = 0.5
+    roughening_k: float = 0.5
+    roughening_min_deg: float = 0.2
+    roughening_max_deg: float = 15.0
+    divergence_threshold: float = 9.0  # best residual / σ, squared, sustained
+    divergence_tau_s: float = 1.5
+    divergence_min_motion_s: float = 4.0
+    warm_fraction: float = 0.25
+    warm_sigma_deg: float = 8.0
+    warm_min_dominance: float = 0.6
+    warm_tau_s: float = 2.0
+    warm_window_s: float = 6.0
+    converged_spread_deg: float = 5.0
+    still_gyro_rad_s: float = 0.1  # both gyros below: the sample is uninformative (no update)
+    max_dt_s: float = 0.05
+
+    def __post_init__(self) -> None:
+        if self.n_particles < 10:
+            raise ValueError(f"n_particles must be >= 10, got {self.n_particles}")
+        if self.model not in MODEL_NAMES:
+            raise ValueError(f"unknown axis model {self.model!r}; choose one of {sorted(MODEL_NAMES)}")
+        if self.resampling not in RESAMPLING_SCHEMES:
+            raise ValueError(
+                f"unknown resampling {self.resampling!r}; choose one of {sorted(RESAMPLING_SCHEMES)}"
+            )
+        if not 0.0 < self.ess_fraction <= 1.0:
+            raise ValueError(f"ess_fraction must be in (0, 1], got {self.ess_fraction}")
+
+    def to_array(self) -> FloatArray:
+        c = np.zeros(N_CFG)
+        c[C_MODEL] = MODEL_NAMES[self.model]
+        c[C_SIGMA0] = self.sigma0_rad_s
+        c[C_KAPPA] = self.kappa
+        c[C_ANNEAL_GAIN] = self.anneal_gain
+        c[C_ANNEAL_TAU] = self.anneal_tau_s
+        c[C_DT_REF] = self.dt_ref_s
+        c[C_ESS_FRAC] = self.ess_fraction
+        c[C_ROUGH_K] = self.roughening_k
+        c[C_ROUGH_MIN] = math.radians(self.roughening_min_deg)
+        c[C_ROUGH_MAX] = math.radians(self.roughening_max_deg)
+        c[C_DIV_THRESH] = self.divergence_threshold
+        c[C_DIV_TAU] = self.divergence_tau_s
+        c[C_DIV_MIN_MOTION] = self.divergence_min_motion_s
+        c[C_WARM_FRAC] = self.warm_fraction
+        c[C_WARM_SIGMA] = math.radians(self.warm_sigma_deg)
+        c[C_WARM_MIN_DOM] = self.warm_min_dominance
+        c[C_WARM_TAU] = self.warm_tau_s
+        c[C_WARM_WINDOW] = self.warm_window_s
+        c[C_CONV_SPREAD] = math.radians(self.converged_spread_deg)
+        c[C_SCHEME] = RESAMPLING_SCHEMES[self.resampling]
+        c[C_STILL_GYR] = self.still_gyro_rad_s
+        c[C_MAX_DT] = self.max_dt_s
+        return c
+
+
+class AxisState:
+    """Mutable arrays of the axis filter (all float64 unless noted).
+
+    Attributes:
+        p1, p2: (N, 3) particles, unit axis candidates in sensor-1 / sensor-2 coordinates.
+        logw: (N,) log-weights; w: (N,) normalised weights.
+        est: (2, 3) current estimate [j1, j2], unit, sign-continuous.
+        m1, m2: (3, 3) decaying second moments of each gyro (rad²/s²), for the warm start.
+        sc: (N_STATE,) scalars, see the S_* indices.
+    """
+
+    def __init__(self, n: int) -> None:
+        self.p1 = np.zeros((n, 3))
+        self.p2 = np.zeros((n, 3))
+        self.logw = np.zeros(n)
+        self.w = np.full(n, 1.0 / n)
+        self.ll = np.zeros(n)
+        self.anc = np.zeros(n, dtype=np.int64)
+        self.tmp1 = np.zeros((n, 3))
+        self.tmp2 = np.zeros((n, 3))
+        self.est = np.array([[1.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+        self.m1 = np.zeros((3, 3))
+        self.m2 = np.zeros((3, 3))
+        self.dir1 = np.zeros(3)
+        self.dir2 = np.zeros(3)
+        self.sc = np.zeros(N_STATE)
+        self.sc[S_SPREAD1] = self.sc[S_SPREAD2] = math.pi / 2
+
+
+@nb.njit(cache=True)
+def normalise_weights(logw: FloatArray, w: FloatArray) -> None:
+    """w := exp(logw − max) / Σ; logw is shifted so its max is 0 (keeps it bounded)."""
+    mx = -1e300
+    for i in range(logw.shape[0]):
+        if logw[i] > mx:
+            mx = logw[i]
+    s = 0.0
+    for i in range(logw.shape[0]):
+        logw[i] -= mx
+        w[i] = math.exp(logw[i])
+        s += w[i]
+    for i in range(w.shape[0]):
+        w[i] /= s
+
+
+@nb.njit(cache=True)
+def initialise(
+    p1: FloatArray, p2: FloatArray, logw: FloatArray, w: FloatArray, est: FloatArray, sc: FloatArray,
+    rng: np.random.Generator,
+) -> None:  # fmt: skip
+    """Uniform prior on both spheres; forgets the cloud, keeps the sign of the previous estimate."""
+    draw_uniform(p1, rng)
+    draw_uniform(p2, rng)
+    n = logw.shape[0]
+    for i in range(n):
+        logw[i] = 0.0
+        w[i] = 1.0 / n
+    sc[S_T_MOTION] = 0.0
+    sc[S_DIV] = 0.0
+    sc[S_CONVERGED] = 0.0
+    sc[S_SPREAD1] = principal_axis(p1, w, est[0], 30)
+    sc[S_SPREAD2] = principal_axis(p2, w, est[1], 30)
+
+
+@nb.njit(cache=True)
+def _roughen(p: FloatArray, sigma: float, rng: np.random.Generator) -> None:
+    for i in range(p.shape[0]):
+        x = p[i, 0] + sigma * rng.standard_normal()
+        y = p[i, 1] + sigma * rng.standard_normal()
+        z = p[i, 2] + sigma * rng.standard_normal()
+        n = math.sqrt(x * x + y * y + z * z)
+        p[i, 0], p[i, 1], p[i, 2] = x / n, y / n, z / n
+
+
+@nb.njit(cache=True)
+def _update_moment(m: FloatArray, g: FloatArray, a: float) -> None:
+    for r in range(3):
+        for c in range(3):
+            m[r, c] += a * (g[r] * g[c] - m[r, c])
+
+
+@nb.njit(cache=True)
+def axis_step(
+    cfg: FloatArray, sc: FloatArray,
+    p1: FloatArray, p2: FloatArray, logw: FloatArray, w: FloatArray, ll: FloatArray,
+    anc: IntArray, tmp1: FloatArray, tmp2: FloatArray, est: FloatArray,
+    m1: FloatArray, m2: FloatArray, dir1: FloatArray, dir2: FloatArray,
+    g1: FloatArray, g2: FloatArray, d1: FloatArray, d2: FloatArray, dt: float,
+    rng: np.random.Generator,
+) -> int:  # fmt: skip
+    """One sample: likelihood update, ESS-triggered resampling + roughening, divergence, estimate.
+
+    Args:
+        g1, g2: (3,) gyro rad/s in sensor-1 / sensor-2 frames.
+        d1, d2: (3,) relative rates for the thesis model (g1 − R1ᵀR2 g2, g2 − R2ᵀR1 g1); unused by SEEL.
+        dt: s since the previous sample.
+    Returns the event bits (EV_*).
+    """
+    events = 0
+    dt = min(max(dt, 0.0), cfg[C_MAX_DT])
+    n1 = math.sqrt(g1[0] ** 2 + g1[1] ** 2 + g1[2] ** 2)
+    n2 = math.sqrt(g2[0] ** 2 + g2[1] ** 2 + g2[2] ** 2)
+    if (n1 < cfg[C_STILL_GYR] and n2 < cfg[C_STILL_GYR]) or dt <= 0.0:
+        return EV_SKIPPED
+    n = p1.shape[0]
+
+    a_warm = min(1.0, dt / cfg[C_WARM_TAU])
+    _update_moment(m1, g1, a_warm)
+    _update_moment(m2, g2, a_warm)
+
+    t_motion = sc[S_T_MOTION]
+    rate = 0.5 * (n1 + n2)
+    var = cfg[C_SIGMA0] ** 2 + (cfg[C_KAPPA] * rate) ** 2
+    widen = 1.0 + cfg[C_ANNEAL_GAIN] * math.exp(-t_motion / cfg[C_ANNEAL_TAU])
+    var_eff = var * widen * widen
+    inv_two_var = (dt / cfg[C_DT_REF]) / (2.0 * var_eff)
+    if int(cfg[C_MODEL]) == SEEL:
+        best = seel_loglik(p1, p2, g1, g2, inv_two_var, ll)
+    else:
+        best = thesis_loglik(p1, p2, d1, d2, inv_two_var, ll)
+    for i in range(n):
+        logw[i] += ll[i]
+    normalise_weights(logw, w)
+    sc[S_T_MOTION] = t_motion + dt
+
+    # divergence: the best particle explains the data badly, for a while, after convergence
+    r = best / var
+    sc[S_LAST_BEST] = r
+    a_div = min(1.0, dt / cfg[C_DIV_TAU])
+    sc[S_DIV] += a_div * (r - sc[S_DIV])
+    if sc[S_T_MOTION] > cfg[C_DIV_MIN_MOTION] and sc[S_DIV] > cfg[C_DIV_THRESH]:
+        initialise(p1, p2, logw, w, est, sc, rng)
+        sc[S_REINITS] += 1.0
+        return EV_REINIT
+
+    iterations = 3
+    if effective_sample_size(w) < cfg[C_ESS_FRAC] * n:
+        resample(int(cfg[C_SCHEME]), w, rng.random(), anc)
+        for i in range(n):
+            for k in range(3):
+                tmp1[i, k] = p1[anc[i], k]
+                tmp2[i, k] = p2[anc[i], k]
+        p1[:, :] = tmp1
+        p2[:, :] = tmp2
+        for i in range(n):
+            logw[i] = 0.0
+            w[i] = 1.0 / n
+        # separate roughening, Gordon's scale K·E·N^(-1/d) with the spread before resampling as E
+        shrink = cfg[C_ROUGH_K] * n ** (-0.25)
+        s1 = min(max(shrink * sc[S_SPREAD1], cfg[C_ROUGH_MIN]), cfg[C_ROUGH_MAX])
+        s2 = min(max(shrink * sc[S_SPREAD2], cfg[C_ROUGH_MIN]), cfg[C_ROUGH_MAX])
+        _roughen(p1, s1, rng)
+        _roughen(p2, s2, rng)
+        # warm start: during the first seconds, re-seed a share around each gyro's dominant direction
+        if sc[S_T_MOTION] < cfg[C_WARM_WINDOW]:
+            sc[S_DOM1] = dominant_direction(m1, dir1)
+            sc[S_DOM2] = dominant_direction(m2, dir2)
+            use1 = sc[S_DOM1] > cfg[C_WARM_MIN_DOM]
+            use2 = sc[S_DOM2] > cfg[C_WARM_MIN_DOM]
+            if use1 or use2:
+                n_warm = int(cfg[C_WARM_FRAC] * n)
+                for _k in range(n_warm):
+                    i = int(rng.random() * n) % n
+                    if use1:
+                        draw_around(p1, i, dir1, cfg[C_WARM_SIGMA], rng)
+                    if use2:
+                        draw_around(p2, i, dir2, cfg[C_WARM_SIGMA], rng)
+        sc[S_RESAMPLES] += 1.0
+        events |= EV_RESAMPLED
+        iterations = 8
+
+    sc[S_SPREAD1] = principal_axis(p1, w, est[0], iterations)
+    sc[S_SPREAD2] = principal_axis(p2, w, est[1], iterations)
+    # hysteresis: converged below the threshold, unconverged again only above twice that
+    spread = max(sc[S_SPREAD1], sc[S_SPREAD2])
+    limit = cfg[C_CONV_SPREAD] * (2.0 if sc[S_CONVERGED] != 0.0 else 1.0)
+    conv = sc[S_T_MOTION] > 1.0 and spread < limit
+    if conv and sc[S_CONVERGED] == 0.0:
+        events |= EV_CONVERGED
+    sc[S_CONVERGED] = 1.0 if conv else 0.0
+    return events

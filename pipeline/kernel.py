@@ -1,0 +1,150 @@
+"""The per-sample loop of the whole pipeline after orientation, compiled with numba.
+
+``run_block`` processes n ≥ 1 samples; the online ``KneePipeline.update`` calls it with n = 1 and the
+batch ``process`` with the whole recording, so both give the same numbers for the same seed.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+from numpy.typing import NDArray
+
+from pipeline.angle import (
+    A_ALPHA,
+    A_BIAS,
+    A_DELTA_FULL,
+    A_PREV_T,
+    A_SIGN,
+    A_T,
+    K_MAX_DT,
+    angle_step,
+    heading_and_branch,
+    is_still,
+    quat_to_matrix,
+    track_zero_pose,
+)
+from pipeline.axis.model import THESIS
+from pipeline.axis.particle_filter import (
+    C_MODEL,
+    S_CONVERGED,
+    S_SPREAD1,
+    S_SPREAD2,
+    axis_step,
+)
+from pipeline.rom import R_MAX, R_MIN, R_REPS, rom_step
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+# output columns of run_block
+O_ANGLE = 0
+O_J1 = 1  # 1:4
+O_J2 = 4  # 4:7, signed so that R1 j1 ≈ R2 j2
+O_SPREAD = 7
+O_CONVERGED = 8
+O_STILL = 9
+O_EVENTS = 10
+O_BIAS = 11
+O_ROM_MIN = 12
+O_ROM_MAX = 13
+O_REPS = 14
+O_REP_ROM = 15
+O_DELTA = 16
+N_OUT = 17
+
+EV_REP = 64
+
+
+@nb.njit(cache=True)
+def run_block(
+    acfg: FloatArray, asc: FloatArray,
+    p1: FloatArray, p2: FloatArray, logw: FloatArray, w: FloatArray, ll: FloatArray, anc: IntArray,
+    tmp1: FloatArray, tmp2: FloatArray, est: FloatArray, m1: FloatArray, m2: FloatArray,
+    dir1: FloatArray, dir2: FloatArray,
+    kcfg: FloatArray, kst: FloatArray, zq: FloatArray, rcfg: FloatArray, rst: FloatArray,
+    t: FloatArray, g1: FloatArray, a1: FloatArray, g2: FloatArray, a2: FloatArray,
+    q1: FloatArray, q2: FloatArray, rng: np.random.Generator, out: FloatArray,
+) -> None:  # fmt: skip
+    """Process samples t (n,) s; g, a (n, 3) rad/s, m/s² in sensor frames; q (n, 4) q_earth_sensor.
+
+    Writes out (n, N_OUT), see the O_* columns.
+    """
+    r1 = np.empty((3, 3))
+    r2 = np.empty((3, 3))
+    r2c = np.empty((3, 3))
+    rz = np.empty((3, 3))
+    qtmp = np.empty((3, 3))
+    work = np.empty((6, 3))
+    j2s = np.empty(3)
+    d1 = np.zeros(3)
+    d2 = np.zeros(3)
+    thesis = int(acfg[C_MODEL]) == THESIS
+    for k in range(t.shape[0]):
+        prev = kst[A_PREV_T]
+        dt = t[k] - prev if prev == prev else 0.0
+        kst[A_PREV_T] = t[k]
+        dt = min(max(dt, 0.0), kcfg[K_MAX_DT])
+        kst[A_T] += dt
+        quat_to_matrix(q1[k], r1)
+        quat_to_matrix(q2[k], r2)
+        still = is_still(kcfg, g1[k], g2[k], a1[k], a2[k])
+        events = track_zero_pose(kcfg, kst, zq, t[k], still, q1[k], q2[k])
+        events |= heading_and_branch(
+            kcfg, kst, r1, r2, est[0], est[1], g1[k], g2[k], dt, not still, asc[S_CONVERGED] != 0.0, work
+        )
+        if thesis:
+            c, s = math.cos(kst[A_DELTA_FULL]), math.sin(kst[A_DELTA_FULL])
+            rz[0, 0], rz[0, 1], rz[0, 2] = c, -s, 0.0
+            rz[1, 0], rz[1, 1], rz[1, 2] = s, c, 0.0
+            rz[2, 0], rz[2, 1], rz[2, 2] = 0.0, 0.0, 1.0
+            r2c[:, :] = rz @ r2
+            r12 = r1.T @ r2c  # sensor 2 -> sensor 1
+            for i in range(3):
+                d1[i] = g1[k, i] - (r12[i, 0] * g2[k, 0] + r12[i, 1] * g2[k, 1] + r12[i, 2] * g2[k, 2])
+                d2[i] = g2[k, i] - (r12[0, i] * g1[k, 0] + r12[1, i] * g1[k, 1] + r12[2, i] * g1[k, 2])
+        if dt > 0.0:
+            events |= axis_step(
+                acfg, asc, p1, p2, logw, w, ll, anc, tmp1, tmp2, est, m1, m2, dir1, dir2,
+                g1[k], g2[k], d1, d2, dt, rng,
+            )  # fmt: skip
+        converged = asc[S_CONVERGED] != 0.0
+        events |= angle_step(
+            kcfg,
+            kst,
+            zq,
+            r1,
+            r2,
+            est[0],
+            est[1],
+            g1[k],
+            g2[k],
+            dt,
+            converged,
+            max(asc[S_SPREAD1], asc[S_SPREAD2]),
+            r2c,
+            rz,
+            qtmp,
+            work,
+            j2s,
+        )
+        angle = math.degrees(kst[A_ALPHA])
+        rep = rom_step(rcfg, rst, angle, converged)
+        if rep == rep:
+            events |= EV_REP
+        out[k, O_ANGLE] = angle
+        for i in range(3):
+            out[k, O_J1 + i] = est[0, i]
+            out[k, O_J2 + i] = kst[A_SIGN] * est[1, i]
+        out[k, O_SPREAD] = math.degrees(max(asc[S_SPREAD1], asc[S_SPREAD2]))
+        out[k, O_CONVERGED] = 1.0 if converged else 0.0
+        out[k, O_STILL] = 1.0 if still else 0.0
+        out[k, O_EVENTS] = events
+        out[k, O_BIAS] = kst[A_BIAS]
+        out[k, O_ROM_MIN] = rst[R_MIN]
+        out[k, O_ROM_MAX] = rst[R_MAX]
+        out[k, O_REPS] = rst[R_REPS]
+        out[k, O_REP_ROM] = rep
+        out[k, O_DELTA] = math.degrees(kst[A_DELTA_FULL])

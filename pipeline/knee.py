@@ -1,0 +1,390 @@
+"""KneePipeline: two IMUs in, knee flexion angle, knee axis, ROM out — online, sample by sample.
+
+Stages per sample pair (sensor 1 thigh/proximal, sensor 2 shank/distal):
+1. orientation of each sensor (``pipeline.orientation``: VQF by default, AQUA selectable);
+2. knee axis j1, j2 by particle filter on the hinge constraint (``pipeline.axis``);
+3. relative heading from the hinge, eq. 3.9 angle, zero pose, gyro fusion (``pipeline.angle``);
+4. range of motion and repetitions (``pipeline.rom``).
+
+``process(recording)`` runs the same compiled loop over the whole recording: same numbers as calling
+``update`` per sample with the same seed (tested).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pipeline.angle import (
+    A_ZERO_REQ,
+    AngleParams,
+    new_angle_state,
+)
+from pipeline.axis.particle_filter import (
+    S_REINITS,
+    AxisParams,
+    AxisState,
+    initialise,
+)
+from pipeline.kernel import (
+    N_OUT,
+    O_ANGLE,
+    O_BIAS,
+    O_CONVERGED,
+    O_EVENTS,
+    O_J1,
+    O_J2,
+    O_REP_ROM,
+    O_REPS,
+    O_ROM_MAX,
+    O_ROM_MIN,
+    O_SPREAD,
+    O_STILL,
+    run_block,
+)
+from pipeline.orientation import DEFAULT_FILTER, FILTER_NAMES, make_orientation_filter
+from pipeline.recording import Recording, Sample
+from pipeline.rom import RomParams, new_rom_state
+
+FloatArray = NDArray[np.float64]
+
+#: event bits of a Frame, by name (see pipeline.axis.particle_filter, pipeline.angle, pipeline.kernel)
+EVENT_NAMES: dict[int, str] = {
+    1: "axis_reinitialised",
+    4: "axis_converged",
+    16: "zero_pose_set",
+    32: "sign_or_branch_changed",
+    64: "repetition",
+}
+
+DEFAULT_RATE_HZ = 100.0
+
+
+class PipelineParamsError(ValueError):
+    """A pipeline parameter is out of range."""
+
+
+@dataclass(frozen=True, slots=True)
+class PipelineParams:
+    """Everything that tunes the pipeline. The top-level fields override the stage params.
+
+    Attributes:
+        orientation: "vqf" (default, the better on BROAD) or "aqua".
+        rate_hz: nominal sample rate (Hz) for the orientation filters; None: 100 Hz online and the
+            recording's median rate in ``process``.
+        n_particles: particles of the axis filter.
+        model: "seel" (orientation-free, default) or "thesis" (relative-orientation constraint).
+        zero_pose_window_s: still time needed for the automatic zero pose.
+        auto_zero_pose: take the zero pose (0°) from the first still period at the start.
+    """
+
+    orientation: str = DEFAULT_FILTER
+    rate_hz: float | None = None
+    n_particles: int = 300
+    model: str = "seel"
+    zero_pose_window_s: float = 1.0
+    auto_zero_pose: bool = True
+    axis: AxisParams = field(default_factory=AxisParams)
+    angle: AngleParams = field(default_factory=AngleParams)
+    rom: RomParams = field(default_factory=RomParams)
+
+    def __post_init__(self) -> None:
+        if self.orientation not in FILTER_NAMES:
+            raise PipelineParamsError(
+                f"unknown orientation filter {self.orientation!r}; choose one of {list(FILTER_NAMES)}"
+            )
+        if self.rate_hz is not None and not (self.rate_hz > 0 and math.isfinite(self.rate_hz)):
+            raise PipelineParamsError(f"rate_hz must be a positive number, got {self.rate_hz!r}")
+        if self.zero_pose_window_s <= 0:
+            raise PipelineParamsError(f"zero_pose_window_s must be > 0, got {self.zero_pose_window_s}")
+        self.axis_params()  # validates n_particles and model
+
+    def axis_params(self) -> AxisParams:
+        return replace(self.axis, n_particles=self.n_particles, model=self.model)
+
+    def angle_params(self) -> AngleParams:
+        return replace(
+            self.angle, zero_pose_window_s=self.zero_pose_window_s, auto_zero_pose=self.auto_zero_pose
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class Frame:
+    """The pipeline's output for one sample pair.
+
+    Attributes:
+        t: s.
+        angle_deg: knee flexion (positive = flexed), zero-pose bias applied.
+        j1, j2: (3,) unit knee axis in sensor-1 / sensor-2 coordinates, signed so R1 j1 ≈ R2 j2.
+        axis_spread_deg: spread of the particle cloud around the estimate (larger of j1, j2).
+        converged: the axis cloud is tight enough to trust the angle.
+        q1, q2: (4,) wxyz q_earth_sensor of each sensor.
+        rom_min_deg, rom_max_deg: running extremes of converged flexion (NaN before any); reps: count.
+        zero_pose_bias_deg: α_b of α = α_m + α_b.
+        still: both sensors still.
+        events: names of what happened at this sample (EVENT_NAMES).
+    """
+
+    t: float
+    angle_deg: float
+    j1: FloatArray
+    j2: FloatArray
+    axis_spread_deg: float
+    converged: bool
+    q1: FloatArray
+    q2: FloatArray
+    rom_min_deg: float
+    rom_max_deg: float
+    reps: int
+    zero_pose_bias_deg: float
+    still: bool
+    events: tuple[str, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class ParticleCloud:
+    """A subsample of the axis particles: j1, j2 (M, 3) unit, weight (M,) summing to 1."""
+
+    j1: FloatArray
+    j2: FloatArray
+    weight: FloatArray
+
+
+@dataclass(frozen=True)
+class Summary:
+    """What a session or a recording amounts to (angles in degrees)."""
+
+    n_samples: int
+    duration_s: float
+    rom_min_deg: float
+    rom_max_deg: float
+    rom_range_deg: float
+    reps: int
+    rep_rom_deg: tuple[float, ...]
+    zero_pose_bias_deg: float
+    j1: FloatArray
+    j2: FloatArray
+    axis_spread_deg: float
+    reinitialisations: int
+
+    def lines(self) -> list[str]:
+        """A one-screen human summary."""
+
+        def vec(v: FloatArray) -> str:
+            return "(" + ", ".join(f"{x:+.3f}" for x in v) + ")"
+
+        reps = ", ".join(f"{r:.0f}" for r in self.rep_rom_deg[:12])
+        more = " …" if len(self.rep_rom_deg) > 12 else ""
+        return [
+            f"samples           {self.n_samples} over {self.duration_s:.1f} s",
+            f"range of motion   {self.rom_min_deg:.1f} .. {self.rom_max_deg:.1f} deg "
+            f"(range {self.rom_range_deg:.1f} deg)",
+            f"repetitions       {self.reps}" + (f"  ROM per rep: {reps}{more} deg" if reps else ""),
+            f"zero-pose bias    {self.zero_pose_bias_deg:+.2f} deg",
+            f"knee axis j1      {vec(self.j1)} (sensor 1 / thigh frame)",
+            f"knee axis j2      {vec(self.j2)} (sensor 2 / shank frame)",
+            f"axis spread       {self.axis_spread_deg:.2f} deg, re-initialisations {self.reinitialisations}",
+        ]
+
+
+@dataclass(frozen=True)
+class Result:
+    """``process`` output; rows match the recording's rows.
+
+    Attributes:
+        t: (N,) s; angle_deg: (N,) flexion; j1, j2: (N, 3); axis_spread_deg: (N,);
+        converged: (N,) bool; q1, q2: (N, 4) wxyz q_earth_sensor; summary: Summary.
+    """
+
+    t: FloatArray
+    angle_deg: FloatArray
+    j1: FloatArray
+    j2: FloatArray
+    axis_spread_deg: FloatArray
+    converged: NDArray[np.bool_]
+    q1: FloatArray
+    q2: FloatArray
+    zero_pose_bias_deg: FloatArray
+    summary: Summary
+
+
+def _events(bits: int) -> tuple[str, ...]:
+    return tuple(name for bit, name in EVENT_NAMES.items() if bits & bit)
+
+
+class KneePipeline:
+    """Online knee-angle pipeline; one per recording session.
+
+    Args:
+        params: PipelineParams (defaults when None).
+        rng: the only source of randomness (particle filter); a fixed seed gives repeatable numbers.
+    """
+
+    def __init__(
+        self, params: PipelineParams | None = None, *, rng: np.random.Generator | None = None
+    ) -> None:
+        self.params = params or PipelineParams()
+        self._rng = rng if rng is not None else np.random.default_rng()
+        self.rate_hz = self.params.rate_hz or DEFAULT_RATE_HZ
+        axis = self.params.axis_params()
+        self._acfg = axis.to_array()
+        self._kcfg = self.params.angle_params().to_array()
+        self._rcfg = self.params.rom.to_array()
+        self._filters = [
+            make_orientation_filter(self.params.orientation, rate_hz=self.rate_hz) for _ in range(2)
+        ]
+        self._ax = AxisState(axis.n_particles)
+        initialise(self._ax.p1, self._ax.p2, self._ax.logw, self._ax.w, self._ax.est, self._ax.sc, self._rng)
+        self._kst, self._zq = new_angle_state()
+        self._rst = new_rom_state()
+        self._prev_t: float | None = None
+        self._n = 0
+        self._t0 = math.nan
+        self._t_last = math.nan
+        self._rep_roms: list[float] = []
+        self._last_out = np.full(N_OUT, np.nan)
+        self._last_q = (np.array([1.0, 0, 0, 0]), np.array([1.0, 0, 0, 0]))
+
+    # --- the online API ---------------------------------------------------------------------------
+    def update(self, sample: Sample) -> Frame:
+        """Process one sample pair; returns its Frame."""
+        dt = 1.0 / self.rate_hz if self._prev_t is None else sample.t - self._prev_t
+        if not dt > 0:
+            raise ValueError(f"time must increase: t={sample.t!r} after {self._prev_t!r}")
+        q1 = self._filters[0].update(sample.gyr1, sample.acc1, sample.mag1, dt)
+        q2 = self._filters[1].update(sample.gyr2, sample.acc2, sample.mag2, dt)
+        out = self._run(
+            np.array([sample.t]),
+            np.asarray(sample.gyr1, dtype=np.float64).reshape(1, 3),
+            np.asarray(sample.acc1, dtype=np.float64).reshape(1, 3),
+            np.asarray(sample.gyr2, dtype=np.float64).reshape(1, 3),
+            np.asarray(sample.acc2, dtype=np.float64).reshape(1, 3),
+            q1.reshape(1, 4),
+            q2.reshape(1, 4),
+        )
+        self._prev_t = sample.t
+        return self._frame(out[0], q1, q2)
+
+    def set_zero_pose(self) -> float:
+        """Mark the current pose as 0° (standing straight): averages the current or last still window.
+
+        Takes effect with the next sample; returns the bias that applies now (deg).
+        """
+        self._kst[A_ZERO_REQ] = 1.0
+        return float(self._last_out[O_BIAS])
+
+    def reset_axis(self) -> None:
+        """Forget the knee axis (a sensor was re-strapped); the filter re-converges from nothing."""
+        ax = self._ax
+        initialise(ax.p1, ax.p2, ax.logw, ax.w, ax.est, ax.sc, self._rng)
+        ax.sc[S_REINITS] += 1.0
+
+    def particle_cloud(self, max_count: int = 256) -> ParticleCloud:
+        """At most ``max_count`` particles, evenly strided (draws no random numbers)."""
+        n = self._ax.p1.shape[0]
+        idx = np.unique(np.linspace(0, n - 1, min(max_count, n)).astype(np.int64))
+        w = self._ax.w[idx]
+        return ParticleCloud(j1=self._ax.p1[idx].copy(), j2=self._ax.p2[idx].copy(), weight=w / w.sum())
+
+    def summary(self) -> Summary:
+        o = self._last_out
+        lo, hi = float(o[O_ROM_MIN]), float(o[O_ROM_MAX])
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            lo = hi = math.nan
+        return Summary(
+            n_samples=self._n,
+            duration_s=float(self._t_last - self._t0) if self._n > 1 else 0.0,
+            rom_min_deg=lo,
+            rom_max_deg=hi,
+            rom_range_deg=hi - lo,
+            reps=int(o[O_REPS]) if self._n else 0,
+            rep_rom_deg=tuple(self._rep_roms),
+            zero_pose_bias_deg=float(o[O_BIAS]),
+            j1=o[O_J1 : O_J1 + 3].copy(),
+            j2=o[O_J2 : O_J2 + 3].copy(),
+            axis_spread_deg=float(o[O_SPREAD]),
+            reinitialisations=int(self._ax.sc[S_REINITS]),
+        )
+
+    # --- internals --------------------------------------------------------------------------------
+    def _run(
+        self, t: FloatArray, g1: FloatArray, a1: FloatArray, g2: FloatArray, a2: FloatArray,
+        q1: FloatArray, q2: FloatArray,
+    ) -> FloatArray:  # fmt: skip
+        ax = self._ax
+        out = np.empty((t.shape[0], N_OUT))
+        run_block(
+            self._acfg, ax.sc, ax.p1, ax.p2, ax.logw, ax.w, ax.ll, ax.anc, ax.tmp1, ax.tmp2, ax.est,
+            ax.m1, ax.m2, ax.dir1, ax.dir2, self._kcfg, self._kst, self._zq, self._rcfg, self._rst,
+            np.ascontiguousarray(t), np.ascontiguousarray(g1), np.ascontiguousarray(a1),
+            np.ascontiguousarray(g2), np.ascontiguousarray(a2), np.ascontiguousarray(q1),
+            np.ascontiguousarray(q2), self._rng, out,
+        )  # fmt: skip
+        if self._n == 0:
+            self._t0 = float(t[0])
+        self._n += t.shape[0]
+        self._t_last = float(t[-1])
+        reps = out[:, O_REP_ROM]
+        self._rep_roms.extend(float(r) for r in reps[np.isfinite(reps)])
+        self._last_out = out[-1].copy()
+        return out
+
+    def _frame(self, o: FloatArray, q1: FloatArray, q2: FloatArray) -> Frame:
+        return Frame(
+            t=self._t_last,
+            angle_deg=float(o[O_ANGLE]),
+            j1=o[O_J1 : O_J1 + 3].copy(),
+            j2=o[O_J2 : O_J2 + 3].copy(),
+            axis_spread_deg=float(o[O_SPREAD]),
+            converged=bool(o[O_CONVERGED]),
+            q1=np.array(q1, dtype=np.float64),
+            q2=np.array(q2, dtype=np.float64),
+            rom_min_deg=float(o[O_ROM_MIN]) if math.isfinite(o[O_ROM_MIN]) else math.nan,
+            rom_max_deg=float(o[O_ROM_MAX]) if math.isfinite(o[O_ROM_MAX]) else math.nan,
+            reps=int(o[O_REPS]),
+            zero_pose_bias_deg=float(o[O_BIAS]),
+            still=bool(o[O_STILL]),
+            events=_events(int(o[O_EVENTS])),
+        )
+
+    def _process(self, rec: Recording) -> Result:
+        n = len(rec)
+        dt = np.empty(n)
+        dt[0] = 1.0 / self.rate_hz
+        dt[1:] = np.diff(rec.t)
+        q1 = self._filters[0].update_batch(rec.gyr1, rec.acc1, rec.mag1, dt)
+        q2 = self._filters[1].update_batch(rec.gyr2, rec.acc2, rec.mag2, dt)
+        out = self._run(rec.t, rec.gyr1, rec.acc1, rec.gyr2, rec.acc2, q1, q2)
+        self._prev_t = float(rec.t[-1])
+        return Result(
+            t=rec.t.copy(),
+            angle_deg=out[:, O_ANGLE].copy(),
+            j1=out[:, O_J1 : O_J1 + 3].copy(),
+            j2=out[:, O_J2 : O_J2 + 3].copy(),
+            axis_spread_deg=out[:, O_SPREAD].copy(),
+            converged=out[:, O_CONVERGED] != 0.0,
+            q1=q1,
+            q2=q2,
+            zero_pose_bias_deg=out[:, O_BIAS].copy(),
+            summary=self.summary(),
+        )
+
+
+def pipeline_for(
+    recording: Recording, params: PipelineParams | None = None, *, seed: int = 0
+) -> KneePipeline:
+    """The online pipeline that ``process`` would use for this recording (rate from the recording)."""
+    p = params or PipelineParams()
+    if p.rate_hz is None and len(recording) > 1:
+        p = replace(p, rate_hz=recording.rate_hz)
+    return KneePipeline(p, rng=np.random.default_rng(seed))
+
+
+def process(recording: Recording, params: PipelineParams | None = None, *, seed: int = 0) -> Result:
+    """Run the pipeline over a whole recording (batch); same numbers as ``update`` per sample."""
+    if len(recording) == 0:
+        raise ValueError("the recording has no samples")
+    return pipeline_for(recording, params, seed=seed)._process(recording)
