@@ -30,6 +30,7 @@ from pipeline.validation import (
     reference_axis,
     relative_rate,
     rmse_table,
+    run_validate,
     settling_time,
     validate,
 )
@@ -450,3 +451,15 @@ def test_reference_dataclass_checks() -> None:
         Reference(np.array([0.0, 1.0, 1.0]), q, q)
     with pytest.raises(ReferenceError, match=r"q2 must have shape \(3, 4\)"):
         Reference(np.array([0.0, 1.0, 2.0]), q, q[:2])
+
+
+def test_run_validate_end_to_end_on_excerpt(tmp_path: Path) -> None:
+    report = run_validate(
+        DATA / "data_1D_02.first20s.csv", DATA / "data_1D_02.gt_quat.first20s.csv", tmp_path, seed=0
+    )
+    assert report.name == "data_1D_02.first20s"
+    assert report.whole.n + report.whole.n_nan == report.whole.n_window >= 990
+    assert math.isfinite(report.settled.rmse_deg) and report.settled.n > 0
+    assert report.axis_err1_deg.shape == (1000,)
+    assert len(report.summary_lines()) <= 12
+    assert all(p.stat().st_size > 20_000 for p in report.plots)

@@ -1,0 +1,465 @@
+"""Accuracy benchmark: the pipeline against optical capture (dfjimu) and against simulator truth.
+
+Usage::
+
+    .venv/bin/python benchmarks/accuracy.py [--quick] [--out FILE] [--filter vqf|aqua]
+        [--particles N] [--model seel|thesis] [--seeds K] [--only dfjimu|sim]
+
+Prints a markdown report (and writes it to ``--out``) that starts with the command line, date, machine
+and git commit. The dfjimu part needs ``<repo>/../shared/data`` (or ``KNEE_SHARED_DATA``) and is
+skipped with a message when it is absent.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import math
+import os
+import platform
+import shlex
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+from pipeline import PipelineParams, process  # noqa: E402
+from pipeline.recording import read_csv  # noqa: E402
+from pipeline.validation import (  # noqa: E402
+    axis_error_deg,
+    compare_angles,
+    load_reference,
+    rmse_table,
+    settling_time,
+    validate,
+)
+
+#: dfjimu README, "Reference results to beat": whole-trial RMSE, deg.
+REFERENCE_VQF_HC = {1: 2.02, 2: 0.93, 3: 1.23, 4: 1.19, 5: 1.31}
+REFERENCE_AQUA = {1: 1.94, 2: 1.32, 3: 1.57, 4: 1.39, 5: 1.62}
+REFERENCE_MEDIAN_VQF_HC = 1.23
+
+SETTLE_S = 10.0
+
+
+def shared_data() -> Path:
+    env = os.environ.get("KNEE_SHARED_DATA")
+    return Path(env) if env else REPO.parent / "shared" / "data"
+
+
+def fmt(x: float, digits: int = 2, unit: str = "") -> str:
+    return "—" if not math.isfinite(x) else f"{x:.{digits}f}{unit}"
+
+
+def fmt_s(x: float) -> str:
+    return "never" if not math.isfinite(x) else f"{x:.1f} s"
+
+
+def machine() -> str:
+    model = "unknown CPU"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{os.cpu_count()} CPU(s) (nproc), {model}, {platform.system()} {platform.machine()}"
+
+
+def git_commit() -> str:
+    try:
+        head = subprocess.run(
+            ["git", "rev-parse", "--short=12", "HEAD"], cwd=REPO, capture_output=True, text=True, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no", "--", "pipeline"],
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown (not a git checkout)"
+    return head + (" (pipeline/ has uncommitted changes)" if dirty else "")
+
+
+# --------------------------------------------------------------------------------------------- dfjimu
+
+
+@dataclass
+class TrialRow:
+    trial: int
+    seed: int
+    rows: int
+    whole: float
+    settled: float
+    settled_raw: float
+    sign: int
+    lag: int
+    nan_pct: float
+    axis5: float
+    axis2: float
+    axis_settled: float
+    converged_pct: float
+    glitches: list[int]
+    seconds: float
+
+
+def run_dfjimu(params: PipelineParams, seeds: Sequence[int], log: Callable[[str], None]) -> list[str]:
+    base = shared_data() / "dfjimu_hinge"
+    out = ["## dfjimu_hinge: real 1-DoF hinge, optical reference, 6D (no magnetometer)", ""]
+    if not (base / "data_1D_01.csv").exists():
+        out += [f"*Skipped: shared data set not found at `{base}` (set KNEE_SHARED_DATA).*", ""]
+        return out
+    rows: list[TrialRow] = []
+    for k in range(1, 6):
+        rec = read_csv(base / f"data_1D_0{k}.csv")
+        ref = load_reference(base / f"data_1D_0{k}.gt_quat.csv")
+        for seed in seeds:
+            t0 = time.perf_counter()
+            result = process(rec, params, seed=seed)
+            secs = time.perf_counter() - t0
+            rep = validate(rec, ref, result, name=f"data_1D_0{k}", t_settle_s=SETTLE_S)
+            row = TrialRow(
+                trial=k,
+                seed=seed,
+                rows=len(rec),
+                whole=rep.whole.rmse_deg,
+                settled=rep.settled.rmse_deg,
+                settled_raw=rep.settled.rmse_no_offset_deg,
+                sign=rep.whole.sign,
+                lag=rep.whole.lag_samples,
+                nan_pct=100.0 * rep.whole.nan_fraction,
+                axis5=rep.axis_settle_5_s,
+                axis2=rep.axis_settle_2_s,
+                axis_settled=rep.axis_err_settled_deg,
+                converged_pct=100.0 * rep.converged_fraction,
+                glitches=rep.truth.glitch_rows,
+                seconds=secs,
+            )
+            rows.append(row)
+            log(
+                f"dfjimu trial {k} seed {seed}: whole {row.whole:.2f}°, "
+                f"t≥10 s {row.settled:.2f}° ({secs:.1f} s)"
+            )
+    glitch_note = "; ".join(
+        f"trial {r.trial}: rows {r.glitches}" for r in rows if r.glitches and r.seed == seeds[0]
+    )
+    out += [
+        "Angle RMSE after the best constant offset, best sign and a lag search of ±3 samples (the IMU lags",
+        "the optics by about one sample); `t ≥ 10 s` refits the offset on that window; `raw` is the",
+        "`t ≥ 10 s` RMSE without offset removal (the pipeline's automatic zero pose against the optical",
+        "zero, which is only roughly the same pose). Reference glitch rows are detected by the README's",
+        f"rule and dropped ({glitch_note or 'none found'}). Axis columns: time from the start until the",
+        "worse of the j1/j2 errors against the optical reference axis (thesis §3.2.1) stays below 5° / 2°",
+        "to the end of the trial; `axis t≥10` is the median of that error after 10 s.",
+        "",
+    ]
+    first = [r for r in rows if r.seed == seeds[0]]
+    head = (
+        "| trial | rows | **whole RMSE** | reference (VQF+HC) | reference (AQUA) | t ≥ 10 s | raw t ≥ 10 s "
+        "| sign | lag | NaN | axis < 5° | axis < 2° | axis t≥10 | converged |"
+    )
+    out += [head, "|" + "---|" * 14]
+    for r in first:
+        out.append(
+            f"| data_1D_0{r.trial} | {r.rows} | **{fmt(r.whole)}** | {REFERENCE_VQF_HC[r.trial]:.2f} "
+            f"| {REFERENCE_AQUA[r.trial]:.2f} | {fmt(r.settled)} | {fmt(r.settled_raw)} | {r.sign:+d} "
+            f"| {r.lag:+d} | {r.nan_pct:.1f}% | {fmt_s(r.axis5)} | {fmt_s(r.axis2)} | {fmt(r.axis_settled)}° "
+            f"| {r.converged_pct:.0f}% |"
+        )
+
+    def med(xs: list[float]) -> float:
+        a = np.asarray(xs, dtype=float)
+        return float(np.median(a)) if a.size else math.nan
+
+    out.append(
+        f"| **median** | | **{fmt(med([r.whole for r in first]))}** | {REFERENCE_MEDIAN_VQF_HC:.2f} "
+        f"| {np.median(list(REFERENCE_AQUA.values())):.2f} | {fmt(med([r.settled for r in first]))} "
+        f"| {fmt(med([r.settled_raw for r in first]))} | | | | {fmt_s(med([r.axis5 for r in first]))} "
+        f"| {fmt_s(med([r.axis2 for r in first]))} | {fmt(med([r.axis_settled for r in first]))}° | |"
+    )
+    out.append("")
+    if len(seeds) > 1:
+        by_seed = [{"trial": f"data_1D_0{r.trial}", "seed": str(r.seed), "rmse_deg": r.whole} for r in rows]
+        by_seed_late = [
+            {"trial": f"data_1D_0{r.trial}", "seed": str(r.seed), "rmse_deg": r.settled} for r in rows
+        ]
+        medians = [med([r.whole for r in rows if r.seed == s]) for s in seeds]
+        out += [
+            "Whole-trial RMSE by seed (deg):",
+            "",
+            rmse_table(by_seed, ["trial", "seed"]),
+            "",
+            "t ≥ 10 s RMSE by seed (deg):",
+            "",
+            rmse_table(by_seed_late, ["trial", "seed"]),
+            "",
+            "Median over trials, per seed: "
+            + ", ".join(f"seed {s}: {m:.2f}°" for s, m in zip(seeds, medians, strict=True)),
+            "",
+        ]
+    out.append(f"Pipeline time for all dfjimu runs: {sum(r.seconds for r in rows):.1f} s.")
+    out.append("")
+    return out
+
+
+# ------------------------------------------------------------------------------------------ simulator
+
+
+@dataclass(frozen=True)
+class SimCase:
+    exercise: str
+    sensors: str  # "9D" | "6D"
+    condition: str  # "ideal" | "soft tissue + off-axis" | "slip"
+    overrides: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class SimRow:
+    case: SimCase
+    seed: int
+    whole: float
+    settled: float
+    settled_raw: float
+    sign: int
+    nan_pct: float
+    axis_at_10: float
+    reconverge: float
+    seconds: float
+
+
+def target_for(case: SimCase) -> tuple[float, float, str]:
+    """(angle RMSE target, axis error target, description) for a case."""
+    if case.condition == "ideal" and case.sensors == "9D":
+        return 1.0, 1.0, "angle < 1°, axis < 1° at 10 s"
+    if case.condition == "ideal":
+        return 1.5, 1.5, "angle < 1.5°, axis < 1.5° at 10 s"
+    if case.condition == "slip":
+        return 3.0, 3.0, "axis back < 3° within 10 s of the slip"
+    return 3.0, 3.0, "angle < 3°, axis < 3° at 10 s"
+
+
+def sim_cases(quick: bool) -> list[SimCase]:
+    from pipeline.simulate import SimParams
+
+    names = {f.name for f in fields(SimParams)}
+    exercises = ("walking", "squats") if quick else ("walking", "squats", "knee_extension", "free")
+    cases: list[SimCase] = []
+    for ex in exercises:
+        for sensors in ("9D", "6D"):
+            cases.append(SimCase(ex, sensors, "ideal", sim_overrides(names, sensors, "ideal")))
+            if not quick or ex == "walking":
+                cases.append(
+                    SimCase(ex, sensors, "soft tissue + off-axis", sim_overrides(names, sensors, "soft"))
+                )
+    for sensors in ("9D", "6D") if not quick else ("9D",):
+        cases.append(SimCase("walking", sensors, "slip", sim_overrides(names, sensors, "slip")))
+    return cases
+
+
+def sim_overrides(names: set[str], sensors: str, condition: str) -> dict[str, Any]:
+    """SimParams keyword overrides for a grid cell (only fields the simulator has)."""
+    o: dict[str, Any] = {}
+    if "magnetometer" in names:
+        o["magnetometer"] = sensors == "9D"
+    elif "with_mag" in names:
+        o["with_mag"] = sensors == "9D"
+    if condition == "soft":
+        o.update(SOFT_TISSUE)
+    if condition == "slip":
+        o.update(SLIP)
+    return {k: v for k, v in o.items() if k in names}
+
+
+#: soft tissue + off-axis settings (set to the simulator's field names once it lands)
+SOFT_TISSUE: dict[str, Any] = {}
+SLIP: dict[str, Any] = {}
+
+
+def run_sim(
+    params: PipelineParams, seeds: Sequence[int], quick: bool, log: Callable[[str], None]
+) -> list[str]:
+    out = ["## Simulator: truth known exactly", ""]
+    try:
+        from pipeline.simulate import SimParams, simulate
+    except ImportError as missing:
+        return [*out, f"*Skipped: pipeline.simulate is not available ({missing}).*", ""]
+    rows: list[SimRow] = []
+    for case in sim_cases(quick):
+        for seed in seeds:
+            sim = simulate(SimParams(exercise=case.exercise, **case.overrides), np.random.default_rng(seed))
+            rec, truth = sim.recording, sim.truth
+            t0 = time.perf_counter()
+            result = process(rec, params, seed=seed)
+            secs = time.perf_counter() - t0
+            whole = compare_angles(result.t, result.angle_deg, truth.t, truth.angle_deg)
+            late = compare_angles(
+                result.t, result.angle_deg, truth.t, truth.angle_deg, t_min=truth.t[0] + SETTLE_S
+            )
+            err = np.fmax(axis_error_deg(result.j1, truth.j1), axis_error_deg(result.j2, truth.j2))
+            t_motion = motion_start(truth.t, truth.angle_deg)
+            k10 = int(np.searchsorted(result.t, t_motion + SETTLE_S))
+            axis10 = float(err[min(k10, err.size - 1)])
+            reconv = math.nan
+            t_slip = slip_time(sim)
+            if t_slip is not None:
+                reconv = settling_time(result.t, err, 3.0, t_start=t_slip)
+            row = SimRow(
+                case=case,
+                seed=seed,
+                whole=whole.rmse_deg,
+                settled=late.rmse_deg,
+                settled_raw=late.rmse_no_offset_deg,
+                sign=late.sign,
+                nan_pct=100.0 * whole.nan_fraction,
+                axis_at_10=axis10,
+                reconverge=reconv,
+                seconds=secs,
+            )
+            rows.append(row)
+            log(
+                f"sim {case.exercise} {case.sensors} {case.condition} seed {seed}: t≥10 {row.settled:.2f}°, "
+                f"axis@10 {axis10:.2f}° ({secs:.1f} s)"
+            )
+    out += sim_tables(rows, seeds)
+    return out
+
+
+def motion_start(t: np.ndarray, angle_deg: np.ndarray) -> float:
+    """First time the true knee angle moves faster than 5°/s (the start of motion), s."""
+    rate = np.abs(np.gradient(angle_deg, t))
+    moving = np.flatnonzero(rate > 5.0)
+    return float(t[moving[0]]) if moving.size else float(t[0])
+
+
+def slip_time(sim: Any) -> float | None:
+    """Time of the sensor slip from the simulation's truth, if it has one (s)."""
+    for owner in (sim.truth, sim):
+        for name in ("slip_t", "t_slip", "slip_time_s"):
+            v = getattr(owner, name, None)
+            if v is not None and math.isfinite(float(v)):
+                return float(v)
+    return None
+
+
+def sim_tables(rows: list[SimRow], seeds: Sequence[int]) -> list[str]:
+    cases: list[SimCase] = []
+    for r in rows:
+        if r.case not in cases:
+            cases.append(r.case)
+    out = [
+        f"Each line: mean over {len(seeds)} seed(s) (worst seed in brackets). Angle RMSE after the best",
+        "offset and sign (lag ±3); `raw` without offset removal (zero known in the simulator); axis error =",
+        "worse of j1/j2 against the true axis, 10 s after the true motion starts; slip: time after the slip",
+        "until the axis error stays under 3°.",
+        "",
+        "| exercise | sensors | condition | t ≥ 10 s RMSE | whole RMSE | raw t ≥ 10 s | axis @10 s "
+        "| slip re-conv. | target | met |",
+        "|" + "---|" * 10,
+    ]
+    for c in cases:
+        rs = [r for r in rows if r.case == c]
+        angle_t, axis_t, desc = target_for(c)
+
+        def mean_worst(vals: list[float]) -> tuple[float, float]:
+            a = np.asarray(vals, dtype=float)
+            if not np.isfinite(a).all():
+                return math.nan, math.nan
+            return float(np.mean(a)), float(np.max(a))
+
+        s_mean, s_worst = mean_worst([r.settled for r in rs])
+        w_mean, _ = mean_worst([r.whole for r in rs])
+        raw_mean, _ = mean_worst([r.settled_raw for r in rs])
+        a_mean, a_worst = mean_worst([r.axis_at_10 for r in rs])
+        if c.condition == "slip":
+            rc = [r.reconverge for r in rs]
+            rc_mean, rc_worst = mean_worst(rc)
+            slip_cell = f"{fmt_s(rc_mean)} ({fmt_s(rc_worst)})" if math.isfinite(rc_mean) else "never / n.a."
+            met = math.isfinite(rc_worst) and rc_worst <= 10.0
+        else:
+            slip_cell = ""
+            met = math.isfinite(s_worst) and s_worst < angle_t and math.isfinite(a_worst) and a_worst < axis_t
+        out.append(
+            f"| {c.exercise} | {c.sensors} | {c.condition} | {fmt(s_mean)}° ({fmt(s_worst)}) "
+            f"| {fmt(w_mean)}° | {fmt(raw_mean)}° | {fmt(a_mean)}° ({fmt(a_worst)}) | {slip_cell} "
+            f"| {desc} | {'yes' if met else '**no**'} |"
+        )
+    out.append("")
+    late = [
+        {"exercise": r.case.exercise, "setup": f"{r.case.sensors} {r.case.condition}", "rmse_deg": r.settled}
+        for r in rows
+    ]
+    out += ["t ≥ 10 s angle RMSE (deg), exercise × setup, mean over seeds (thesis Table 4.2 layout):", ""]
+    out += [rmse_table(late, ["exercise", "setup"]), ""]
+    out.append(f"Pipeline time for all simulator runs: {sum(r.seconds for r in rows):.1f} s.")
+    out.append("")
+    return out
+
+
+# ----------------------------------------------------------------------------------------------- main
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
+    ap.add_argument("--quick", action="store_true", help="a subset for iteration (< 2 min)")
+    ap.add_argument("--out", type=Path, help="also write the markdown report here")
+    ap.add_argument("--filter", choices=("vqf", "aqua"), default=None, help="orientation filter")
+    ap.add_argument("--particles", type=int, default=None, help="particles of the axis filter")
+    ap.add_argument("--model", choices=("seel", "thesis"), default=None, help="axis constraint model")
+    ap.add_argument("--seeds", type=int, default=None, help="seeds per case (default 3, --quick 1)")
+    ap.add_argument("--only", choices=("dfjimu", "sim"), default=None, help="run one part only")
+    args = ap.parse_args(argv)
+
+    overrides: dict[str, Any] = {}
+    if args.filter:
+        overrides["orientation"] = args.filter
+    if args.particles:
+        overrides["n_particles"] = args.particles
+    if args.model:
+        overrides["model"] = args.model
+    params = replace(PipelineParams(), **overrides)
+    n_seeds = args.seeds if args.seeds else (1 if args.quick else 3)
+    seeds = list(range(n_seeds))
+
+    def log(msg: str) -> None:
+        print(msg, file=sys.stderr, flush=True)
+
+    started = time.perf_counter()
+    argv_shown = sys.argv if argv is None else ["benchmarks/accuracy.py", *argv]
+    lines = [
+        "# Accuracy benchmark",
+        "",
+        f"- command: `.venv/bin/python {shlex.join(argv_shown)}`",
+        f"- date: {dt.datetime.now().astimezone().isoformat(timespec='seconds')}",
+        f"- machine: {machine()}",
+        f"- git commit: {git_commit()}",
+        f"- pipeline: orientation={params.orientation}, n_particles={params.n_particles}, "
+        f"model={params.model}; seeds {seeds}{' (quick subset)' if args.quick else ''}",
+        "",
+    ]
+    if args.only in (None, "dfjimu"):
+        lines += run_dfjimu(params, seeds[:1] if args.quick else seeds, log)
+    if args.only in (None, "sim"):
+        lines += run_sim(params, seeds, args.quick, log)
+    lines.append(f"Benchmark wall time: {time.perf_counter() - started:.0f} s.")
+    text = "\n".join(lines) + "\n"
+    print(text)
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
