@@ -33,7 +33,8 @@ S_MAG_CAND_NORM = 24  # candidate new reference norm while disturbed
 S_MAG_CAND_DIP = 25  # candidate new reference dip, rad
 S_MAG_CAND_T = 26  # s the candidate has been stable
 S_MAG_DIST_COUNT = 27  # number of magnetometer samples rejected since reset
-N_STATE = 28
+S_ACC_E_LP = 28  # 28..30: accelerometer low-passed in the (estimated) earth frame, m/s²
+N_STATE = 31
 
 # --- coefficient vector slots (derived from AquaParams) ----------------------------------------------
 C_LOG1M_ALPHA = 0  # log(1 − α) at the reference rate
@@ -59,7 +60,8 @@ C_REST_MIN_T = 19  # s
 C_BIAS_TAU = 20  # s, time constant of the rest bias update
 C_BIAS_MAX = 21  # rad/s, clip of each bias component
 C_BIAS_KI = 22  # 1/s², integral gain of the correction-driven bias estimate (0 = off)
-N_COEFF = 23
+C_ACC_LP_TAU = 23  # s, earth-frame accelerometer low-pass time constant (0 = off)
+N_COEFF = 24
 
 
 @njit(cache=True, inline="always")
@@ -227,6 +229,7 @@ def aqua_run(
                 for k in range(3):
                     s[S_GYR_LP + k] = gyr[i, k]
                     s[S_ACC_LP + k] = acc[i, k]
+                s[S_ACC_E_LP + 2] = an  # the first sample defines "up"
             for k in range(4):
                 out_q[i, k] = s[S_Q + k]
             out_dist[i] = s[S_MAG_DIST] != 0.0
@@ -301,16 +304,29 @@ def aqua_run(
                     factor = 0.0
                 elif err > lo:
                     factor = (hi - err) / (hi - lo)
-            if factor > 0.0:
+            ex, ey, ez = _rotate(qw, qx, qy, qz, ax, ay, az)
+            if c[C_ACC_LP_TAU] > 0.0:
+                # first-order low-pass of the earth-frame specific force: linear accelerations of a body
+                # whose velocity stays bounded average out, gravity does not (cf. VQF's inertial filter)
+                ka = _lp(h, c[C_ACC_LP_TAU])
+                ex = s[S_ACC_E_LP] + ka * (ex - s[S_ACC_E_LP])
+                ey = s[S_ACC_E_LP + 1] + ka * (ey - s[S_ACC_E_LP + 1])
+                ez = s[S_ACC_E_LP + 2] + ka * (ez - s[S_ACC_E_LP + 2])
+            en = math.sqrt(ex * ex + ey * ey + ez * ez)
+            if factor > 0.0 and en > 0.0:
                 alpha = factor * _gain(c[C_LOG1M_ALPHA], h, ref_dt)
-                vx, vy, vz = _rotate(qw, qx, qy, qz, ax / an, ay / an, az / an)
-                dw, dx, dy, dz = _rot_to_up(vx, vy, vz)
+                dw, dx, dy, dz = _rot_to_up(ex / en, ey / en, ez / en)
                 if c[C_BIAS_KI] != 0.0:
                     _integral_bias(
                         qw, qx, qy, qz, dw, dx, dy, dz, factor * c[C_BIAS_KI] * h, c[C_BIAS_MAX], s
                     )
                 dw, dx, dy, dz = _scale_delta(dw, dx, dy, dz, alpha, slerp_th)
                 qw, qx, qy, qz = _qmul(dw, dx, dy, dz, qw, qx, qy, qz)
+                # keep the low-pass state expressed in the corrected earth frame
+                ex, ey, ez = _rotate(dw, dx, dy, dz, ex, ey, ez)
+            s[S_ACC_E_LP] = ex
+            s[S_ACC_E_LP + 1] = ey
+            s[S_ACC_E_LP + 2] = ez
 
         # --- magnetometer correction (heading only) -------------------------------------------------
         if mag_ok:

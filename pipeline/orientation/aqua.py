@@ -63,14 +63,16 @@ class AquaParams:
         rest_min_t: the rest condition must hold this long.
         bias_tau: time constant of the bias update at rest.
         bias_max_deg: deg/s, clip of each bias component (and the largest rate accepted as "rest").
+        acc_lp_tau: s, time constant of a first-order low-pass of the accelerometer in the estimated earth
+            frame before the tilt correction (0 = off, plain AQUA); suppresses linear accelerations.
         bias_ki: 1/s², integral bias gain from the acc/mag corrections (Mahony-style PI term; 0 = off).
     """
 
-    alpha: float = 0.002
-    beta: float = 0.001
+    alpha: float = 0.01
+    beta: float = 0.0005
     ref_rate_hz: float = 100.0
     gravity: float = 9.81
-    adaptive_gain: bool = True
+    adaptive_gain: bool = False
     adaptive_lo: float = 0.1
     adaptive_hi: float = 0.2
     slerp_threshold: float = 0.9
@@ -89,6 +91,7 @@ class AquaParams:
     bias_tau: float = 1.0
     bias_max_deg: float = 2.0
     bias_ki: float = 0.0
+    acc_lp_tau: float = 3.0
 
     def __post_init__(self) -> None:
         for name in ("alpha", "beta"):
@@ -109,7 +112,7 @@ class AquaParams:
                 raise AquaParamsError(f"AquaParams.{name} must be positive and finite, got {v!r}")
         non_negative = (
             "mag_ref_tau", "mag_current_tau", "mag_new_time", "mag_min_undisturbed_time", "rest_tau",
-            "rest_min_t", "bias_tau", "bias_max_deg", "bias_ki",
+            "rest_min_t", "bias_tau", "bias_max_deg", "bias_ki", "acc_lp_tau",
         )  # fmt: skip
         for name in non_negative:
             v = getattr(self, name)
@@ -151,6 +154,7 @@ class AquaParams:
         c[kern.C_BIAS_TAU] = self.bias_tau
         c[kern.C_BIAS_MAX] = math.radians(self.bias_max_deg)
         c[kern.C_BIAS_KI] = self.bias_ki
+        c[kern.C_ACC_LP_TAU] = self.acc_lp_tau
         return c
 
     def replace(self, **changes: float | bool) -> AquaParams:
