@@ -1,0 +1,368 @@
+"""The pipeline host: runs the sessions' sources and pipelines, in a worker process or a thread.
+
+Pure-Python pipeline work holds the GIL, so by default each host is a separate process (see
+``app.services.sessions``); ``KNEE_WORKER_PROCESSES=0`` runs one host in a thread of the server instead.
+A host serves any number of sessions in one loop: every ``TICK_S`` it polls each session's source, feeds
+the samples through its ``KneePipeline`` and batches what comes out. It talks to the server only
+through two queues (``queue.Queue`` or ``multiprocessing.Queue``, same API):
+
+commands in: ``("start", sid, spec)``, ``("stop", sid)``, ``("zero_pose", sid, request_id)``,
+``("shutdown",)``.
+
+results out, one list of messages per tick:
+``("frames", sid, bytes)`` (``wire.FRAME_DTYPE`` records), ``("particles", sid, t, bytes)``,
+``("chunk", sid, seq, t0, count, raw, angle, has_mag)`` (layouts in ``app.models``),
+``("event", sid, t, kind, detail)``, ``("status", sid, counters)``, ``("started", sid, info)``,
+``("ended", sid, status, summary, reason)`` with status "stopped", "completed" or "failed",
+``("reply", request_id, ok, value)``.
+
+A failing session (its source or pipeline raises) ends as "failed" with the reason; the others go on.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import math
+import queue
+import time
+import traceback
+from typing import Any, Protocol
+
+import numpy as np
+
+from app.services import wire
+from app.services.sources import IteratorSource, ReplaySource, SerialSource, Source
+
+TICK_S = 0.01
+FRAME_FLUSH_S = 0.04  # angle batches at 25 Hz
+PARTICLE_PERIOD_S = 0.1  # particle clouds at 10 Hz
+STATUS_PERIOD_S = 1.0
+CHUNK_MAX_SPAN_S = 1.0  # a raw chunk covers at most 1 s of samples ...
+CHUNK_MAX_WALL_S = 1.0  # ... and is written at least once a second
+MAX_PARTICLES = 256
+MAX_SAMPLES_PER_POLL = 500  # a fast replay yields the loop to the other sessions this often
+_NAN3 = np.full(3, np.nan)
+
+
+class QueueLike(Protocol):
+    def put(self, item: Any) -> None: ...
+
+    def get(self, block: bool = True, timeout: float | None = None) -> Any: ...
+
+
+def _finite_or_none(x: Any) -> Any:
+    if isinstance(x, float | np.floating):
+        return float(x) if math.isfinite(float(x)) else None
+    return x
+
+
+def summary_fields(summary: Any) -> dict[str, Any]:
+    """``pipeline.Summary`` as the session columns it fills (NaN → None, arrays → lists)."""
+    return {
+        "n_samples": int(summary.n_samples),
+        "duration_s": _finite_or_none(float(summary.duration_s)),
+        "rom_min_deg": _finite_or_none(float(summary.rom_min_deg)),
+        "rom_max_deg": _finite_or_none(float(summary.rom_max_deg)),
+        "rom_range_deg": _finite_or_none(float(summary.rom_range_deg)),
+        "reps": int(summary.reps),
+        "rep_rom_deg": [float(x) for x in summary.rep_rom_deg],
+        "zero_pose_bias_deg": _finite_or_none(float(summary.zero_pose_bias_deg)),
+        "j1": [float(x) for x in np.asarray(summary.j1)],
+        "j2": [float(x) for x in np.asarray(summary.j2)],
+        "axis_spread_deg": _finite_or_none(float(summary.axis_spread_deg)),
+        "reinitialisations": int(summary.reinitialisations),
+    }
+
+
+def build_params(overrides: dict[str, Any]) -> Any:
+    """``pipeline.PipelineParams`` with ``overrides`` by field name; a dict value overrides a nested
+    params dataclass field by field. Raises TypeError/ValueError (with the field named) on bad input."""
+    from pipeline import PipelineParams
+
+    defaults = PipelineParams()
+    names = {f.name for f in dataclasses.fields(PipelineParams)}
+    kwargs: dict[str, Any] = {}
+    for key, value in overrides.items():
+        if key not in names:
+            raise ValueError(f"params: unknown pipeline parameter {key!r}; known: {sorted(names)}")
+        current = getattr(defaults, key)
+        if dataclasses.is_dataclass(current) and not isinstance(current, type):
+            if not isinstance(value, dict):
+                raise ValueError(f"params.{key} must be an object, got {value!r}")
+            try:
+                kwargs[key] = dataclasses.replace(current, **value)
+            except TypeError as err:
+                raise ValueError(f"params.{key}: {err}") from err
+        else:
+            kwargs[key] = value
+    try:
+        return PipelineParams(**kwargs)
+    except TypeError as err:
+        raise ValueError(f"params: {err}") from err
+
+
+def params_json(params: Any) -> dict[str, Any]:
+    return {k: _jsonable(v) for k, v in dataclasses.asdict(params).items()}
+
+
+def build_source(spec: dict[str, Any], exercise: str) -> Source:
+    """The source a session's ``source`` spec describes (validated by the API before it gets here)."""
+    kind = spec.get("kind")
+    if kind == "simulator":
+        from pipeline.simulate import LiveSimulator, SimParams
+
+        sim_exercise = exercise if exercise != "free" else "squats"
+        params = SimParams(exercise=sim_exercise, rate_hz=float(spec.get("rate_hz", 100.0)))
+        sim = LiveSimulator(params, np.random.default_rng(spec.get("seed")))
+        return IteratorSource(iter(sim), kind="simulator", realtime=True)
+    if kind == "replay":
+        from pipeline.recording import read_csv
+
+        return ReplaySource(read_csv(spec["path"]), realtime=bool(spec.get("realtime", False)))
+    if kind == "serial":
+        return SerialSource(str(spec["url"]), baudrate=int(spec.get("baudrate", 115200)))
+    raise ValueError(f"unknown source kind {kind!r}")
+
+
+class LiveSession:
+    """One session inside a host: source → pipeline → batched frames, chunks, events."""
+
+    def __init__(self, sid: int, spec: dict[str, Any], out: list[Any]) -> None:
+        from pipeline import KneePipeline
+
+        self.sid = sid
+        self.out = out
+        seed = spec.get("seed")
+        self.seed = int(seed) if seed is not None else int(np.random.default_rng().integers(2**31))
+        params = build_params(spec.get("params", {}))
+        self.params = params_json(params)
+        self.pipe = KneePipeline(params, rng=np.random.default_rng(self.seed))
+        self.source = build_source(spec["source"], spec.get("exercise", "free"))
+        self.index = 0
+        self.frames: list[tuple[Any, ...]] = []
+        self.last_t = math.nan
+        self.raw: list[np.ndarray] = []
+        self.raw_t: list[float] = []
+        self.angle: list[tuple[float, float]] = []
+        self.chunk_seq = 0
+        self.chunk_has_mag = False
+        now = time.time()
+        self.chunk_wall0 = now
+        self.last_frames = now
+        self.last_particles = now
+        self.last_status = now
+
+    def step(self, now: float) -> bool:
+        """Process what the source has; returns True when the source is exhausted."""
+        for kind, detail in self.source.drain_events():
+            self.out.append(
+                ("event", self.sid, self.last_t if math.isfinite(self.last_t) else None, kind, detail)
+            )
+        for t_wall, s in self.source.poll(MAX_SAMPLES_PER_POLL):
+            self._one(t_wall, s)
+        if self.frames and now - self.last_frames >= FRAME_FLUSH_S:
+            self.flush_frames(now)
+        if self.raw_t and now - self.chunk_wall0 >= CHUNK_MAX_WALL_S:
+            self.flush_chunk(now)
+        if self.index and now - self.last_particles >= PARTICLE_PERIOD_S:
+            self.send_particles(now)
+        if now - self.last_status >= STATUS_PERIOD_S:
+            self.send_status(now)
+        return self.source.finished
+
+    def _one(self, t_wall: float, s: Any) -> None:
+        if self.raw_t and s.t - self.raw_t[0] >= CHUNK_MAX_SPAN_S:
+            self.flush_chunk(time.time())
+        f = self.pipe.update(s)
+        self.last_t = s.t
+        flags = (wire.FLAG_CONVERGED if f.converged else 0) | (wire.FLAG_STILL if f.still else 0)
+        self.frames.append(
+            (
+                f.t, t_wall, f.angle_deg, f.j1, f.j2, f.axis_spread_deg, f.rom_min_deg, f.rom_max_deg,
+                f.zero_pose_bias_deg, f.q1, f.q2, self.index, f.reps, flags, 0,
+            )
+        )  # fmt: skip
+        self.index += 1
+        has_mag = s.mag1 is not None or s.mag2 is not None
+        self.chunk_has_mag |= has_mag
+        self.raw.append(
+            np.concatenate(
+                (
+                    s.gyr1,
+                    s.acc1,
+                    _NAN3 if s.mag1 is None else s.mag1,
+                    s.gyr2,
+                    s.acc2,
+                    _NAN3 if s.mag2 is None else s.mag2,
+                )
+            )
+        )
+        self.raw_t.append(s.t)
+        self.angle.append((f.angle_deg, f.axis_spread_deg))
+        for ev in f.events:
+            self.out.append(("event", self.sid, f.t, str(ev), {"angle_deg": _finite_or_none(f.angle_deg)}))
+
+    def flush_frames(self, now: float) -> None:
+        if self.frames:
+            arr = np.array(self.frames, dtype=wire.FRAME_DTYPE)
+            self.out.append(("frames", self.sid, arr.tobytes()))
+            self.frames = []
+        self.last_frames = now
+
+    def flush_chunk(self, now: float) -> None:
+        if self.raw_t:
+            t = np.asarray(self.raw_t, dtype="<f8")
+            data = np.asarray(self.raw, dtype="<f4")
+            angle = np.asarray(self.angle, dtype="<f4")
+            raw = t.tobytes() + data.tobytes()
+            self.out.append(
+                (
+                    "chunk",
+                    self.sid,
+                    self.chunk_seq,
+                    float(t[0]),
+                    len(t),
+                    raw,
+                    angle.tobytes(),
+                    self.chunk_has_mag,
+                )
+            )
+            self.chunk_seq += 1
+            self.raw, self.raw_t, self.angle = [], [], []
+            self.chunk_has_mag = False
+        self.chunk_wall0 = now
+
+    def send_particles(self, now: float) -> None:
+        cloud = self.pipe.particle_cloud(max_count=MAX_PARTICLES)
+        m = len(cloud.weight)
+        arr = np.zeros(m, dtype=wire.PARTICLE_DTYPE)
+        arr["j1"], arr["j2"], arr["weight"] = cloud.j1, cloud.j2, cloud.weight
+        self.out.append(("particles", self.sid, self.last_t, arr.tobytes()))
+        self.last_particles = now
+
+    def send_status(self, now: float) -> None:
+        self.out.append(("status", self.sid, {"samples": self.index, **self.source.counters()}))
+        self.last_status = now
+
+    def finish(self) -> dict[str, Any]:
+        """Flush everything and return the summary fields (closes the source)."""
+        now = time.time()
+        self.source.close()
+        self.flush_frames(now)
+        self.flush_chunk(now)
+        self.send_status(now)
+        return summary_fields(self.pipe.summary())
+
+    def close_quietly(self) -> None:
+        # Already failing: the first error is the one reported.
+        with contextlib.suppress(Exception):
+            self.source.close()
+
+
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, float | int | str | bool) or v is None:
+        return v
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, tuple | list):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    return str(v)
+
+
+def _reason(err: BaseException) -> str:
+    tb = traceback.extract_tb(err.__traceback__)
+    where = f" (at {tb[-1].filename.rsplit('/', 1)[-1]}:{tb[-1].lineno})" if tb else ""
+    return f"{type(err).__name__}: {err}{where}"
+
+
+def run_host(commands: QueueLike, results: QueueLike) -> None:
+    """The host loop; returns on ``("shutdown",)`` after ending every session as "stopped"."""
+    sessions: dict[int, LiveSession] = {}
+    next_tick = time.monotonic()
+    running = True
+    while running:
+        out: list[Any] = []
+        # Commands first, waiting at most until the next tick.
+        while True:
+            timeout = max(0.0, next_tick - time.monotonic())
+            try:
+                cmd = commands.get(timeout=timeout) if timeout > 0 else commands.get(block=False)
+            except queue.Empty:
+                break
+            running = _command(cmd, sessions, out)
+            if not running:
+                break
+        next_tick = max(next_tick + TICK_S, time.monotonic())
+        now = time.time()
+        for sid, live in list(sessions.items()):
+            try:
+                finished = live.step(now)
+                if finished:
+                    out.append(("ended", sid, "completed", live.finish(), None))
+                    del sessions[sid]
+            except Exception as err:
+                _fail(live, err, out)
+                del sessions[sid]
+        if out:
+            results.put(out)
+    final: list[Any] = []
+    for sid, live in sessions.items():
+        try:
+            final.append(("ended", sid, "stopped", live.finish(), None))
+        except Exception as err:
+            _fail(live, err, final)
+    results.put(final)
+
+
+def _fail(live: LiveSession, err: BaseException, out: list[Any]) -> None:
+    live.close_quietly()
+    try:
+        summary = summary_fields(live.pipe.summary())
+    except Exception:
+        summary = {}
+    out.append(("ended", live.sid, "failed", summary, _reason(err)))
+
+
+def _command(cmd: tuple[Any, ...], sessions: dict[int, LiveSession], out: list[Any]) -> bool:
+    op = cmd[0]
+    if op == "shutdown":
+        return False
+    if op == "start":
+        sid, spec = cmd[1], cmd[2]
+        try:
+            live = LiveSession(sid, spec, out)
+        except Exception as err:
+            out.append(("ended", sid, "failed", {}, _reason(err)))
+            return True
+        sessions[sid] = live
+        out.append(("started", sid, {"seed": live.seed, "params": live.params}))
+    elif op == "stop":
+        live_or_none = sessions.pop(cmd[1], None)
+        if live_or_none is not None:
+            try:
+                out.append(("ended", cmd[1], "stopped", live_or_none.finish(), None))
+            except Exception as err:
+                _fail(live_or_none, err, out)
+    elif op == "zero_pose":
+        sid, req = cmd[1], cmd[2]
+        target = sessions.get(sid)
+        if target is None:
+            out.append(("reply", req, False, f"session {sid} is not running on this host"))
+        else:
+            try:
+                out.append(("reply", req, True, float(target.pipe.set_zero_pose())))
+            except Exception as err:
+                out.append(("reply", req, False, _reason(err)))
+    return True
+
+
+def host_process_main(commands: QueueLike, results: QueueLike) -> None:
+    """Entry point of a host process (spawned); warms the pipeline up before the first session."""
+    try:
+        import pipeline  # noqa: F401  (import cost paid now, not at the first session)
+    finally:
+        results.put([("ready",)])
+    run_host(commands, results)
