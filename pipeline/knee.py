@@ -13,6 +13,7 @@ Stages per sample pair (sensor 1 thigh/proximal, sensor 2 shank/distal):
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -350,11 +351,19 @@ class KneePipeline:
             events=_events(int(o[O_EVENTS])),
         )
 
-    def _process(self, rec: Recording) -> Result:
+    def process_block(self, rec: Recording) -> Result:
+        """Process the next rows of a recording in one compiled pass (what ``process`` does in chunks).
+
+        Chunking does not change the numbers: the orientation filters' batch updates and the kernel
+        carry their state across calls exactly as per-sample updates do.
+        """
         n = len(rec)
         dt = np.empty(n)
-        dt[0] = 1.0 / self.rate_hz
+        dt[0] = 1.0 / self.rate_hz if self._prev_t is None else rec.t[0] - self._prev_t
         dt[1:] = np.diff(rec.t)
+        if not np.all(dt > 0):
+            row = int(np.argmax(~(dt > 0)))
+            raise ValueError(f"time must increase strictly: row {row} has t={rec.t[row]!r}")
         q1 = self._filters[0].update_batch(rec.gyr1, rec.acc1, rec.mag1, dt)
         q2 = self._filters[1].update_batch(rec.gyr2, rec.acc2, rec.mag2, dt)
         out = self._run(rec.t, rec.gyr1, rec.acc1, rec.gyr2, rec.acc2, q1, q2)
@@ -383,8 +392,41 @@ def pipeline_for(
     return KneePipeline(p, rng=np.random.default_rng(seed))
 
 
-def process(recording: Recording, params: PipelineParams | None = None, *, seed: int = 0) -> Result:
-    """Run the pipeline over a whole recording (batch); same numbers as ``update`` per sample."""
-    if len(recording) == 0:
+def process(
+    recording: Recording,
+    params: PipelineParams | None = None,
+    *,
+    seed: int = 0,
+    chunk_size: int = 0,
+    progress: Callable[[int, int], None] | None = None,
+) -> Result:
+    """Run the pipeline over a whole recording (batch); same numbers as ``update`` per sample.
+
+    Args:
+        chunk_size: rows per compiled pass (0: all at once); results do not depend on it.
+        progress: called with (rows done, rows total) after each chunk.
+    """
+    n = len(recording)
+    if n == 0:
         raise ValueError("the recording has no samples")
-    return pipeline_for(recording, params, seed=seed)._process(recording)
+    pipe = pipeline_for(recording, params, seed=seed)
+    step = n if chunk_size <= 0 else chunk_size
+    parts = []
+    for start in range(0, n, step):
+        parts.append(pipe.process_block(recording.slice(start, min(n, start + step))))
+        if progress is not None:
+            progress(min(n, start + step), n)
+    if len(parts) == 1:
+        return parts[0]
+    return Result(
+        t=np.concatenate([p.t for p in parts]),
+        angle_deg=np.concatenate([p.angle_deg for p in parts]),
+        j1=np.concatenate([p.j1 for p in parts]),
+        j2=np.concatenate([p.j2 for p in parts]),
+        axis_spread_deg=np.concatenate([p.axis_spread_deg for p in parts]),
+        converged=np.concatenate([p.converged for p in parts]),
+        q1=np.concatenate([p.q1 for p in parts]),
+        q2=np.concatenate([p.q2 for p in parts]),
+        zero_pose_bias_deg=np.concatenate([p.zero_pose_bias_deg for p in parts]),
+        summary=parts[-1].summary,
+    )

@@ -1,0 +1,85 @@
+"""The whole pipeline on the real hinge excerpt (tests/data/dfjimu): online == batch, seeds, accuracy."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline import KneePipeline, PipelineParams, pipeline_for, process
+from pipeline.recording import read_csv
+
+DATA = Path(__file__).resolve().parents[1] / "data" / "dfjimu"
+REC = DATA / "data_1D_02.first20s.csv"
+GT = DATA / "data_1D_02.gt.first20s.csv"
+
+
+@pytest.fixture(scope="module")
+def recording():  # type: ignore[no-untyped-def]
+    return read_csv(REC)
+
+
+def _rmse_after_offset(est: np.ndarray, ref: np.ndarray) -> float:
+    best = np.inf
+    for sign in (1.0, -1.0):
+        for lag in range(0, 3):
+            e = sign * est[lag:] - ref[: ref.size - lag]
+            e = (e + 180.0) % 360.0 - 180.0
+            best = min(best, float(np.sqrt(np.mean((e - e.mean()) ** 2))))
+    return best
+
+
+def test_online_equals_batch(recording) -> None:  # type: ignore[no-untyped-def]
+    rec = recording.slice(0, 600)
+    batch = process(rec, seed=7)
+    chunked = process(rec, seed=7, chunk_size=97)
+    pipe = pipeline_for(rec, seed=7)
+    frames = [pipe.update(rec.sample(k)) for k in range(len(rec))]
+    online = np.array([f.angle_deg for f in frames])
+    np.testing.assert_array_equal(online, batch.angle_deg)
+    np.testing.assert_array_equal(chunked.angle_deg, batch.angle_deg)
+    np.testing.assert_array_equal(np.array([f.j1 for f in frames]), batch.j1)
+    np.testing.assert_array_equal(np.array([f.axis_spread_deg for f in frames]), batch.axis_spread_deg)
+
+
+def test_same_seed_same_numbers_other_seed_other_cloud(recording) -> None:  # type: ignore[no-untyped-def]
+    rec = recording.slice(0, 400)
+    a = process(rec, seed=1)
+    b = process(rec, seed=1)
+    c = process(rec, seed=2)
+    np.testing.assert_array_equal(a.angle_deg, b.angle_deg)
+    assert not np.array_equal(a.j1, c.j1)
+
+
+def test_real_hinge_accuracy_after_convergence(recording) -> None:  # type: ignore[no-untyped-def]
+    """Trial 02, t >= 10 s: the axis is +y in both frames; the angle within 2° RMSE (measured ~0.8°)."""
+    result = process(recording, seed=0)
+    gt = np.loadtxt(GT, delimiter=",", skiprows=1)
+    rows = np.searchsorted(result.t, gt[:, 0])
+    late = gt[:, 0] >= 10.0
+    rmse = _rmse_after_offset(result.angle_deg[rows[late]], gt[late, 1])
+    assert rmse < 2.0
+    assert result.converged[-1]
+    for j in (result.j1[-1], result.j2[-1]):
+        assert np.degrees(np.arccos(abs(j[1]))) < 3.0
+    # signed consistently: the axis is the same physical direction in both frames (frames nearly aligned)
+    assert result.j1[-1] @ result.j2[-1] > 0.9
+
+
+def test_frames_and_summary(recording) -> None:  # type: ignore[no-untyped-def]
+    rec = recording.slice(0, 700)
+    pipe = KneePipeline(PipelineParams(rate_hz=rec.rate_hz), rng=np.random.default_rng(0))
+    frames = [pipe.update(rec.sample(k)) for k in range(len(rec))]
+    assert frames[0].events and "zero_pose_set" in frames[0].events
+    assert any("axis_converged" in f.events for f in frames)
+    cloud = pipe.particle_cloud(max_count=64)
+    assert cloud.j1.shape == (64, 3) and cloud.weight.sum() == pytest.approx(1.0)
+    np.testing.assert_allclose(np.linalg.norm(cloud.j2, axis=1), 1.0)
+    s = pipe.summary()
+    assert s.n_samples == 700 and s.rom_range_deg > 30
+    assert len(s.lines()) == 7
+    pipe.reset_axis()
+    assert pipe.summary().reinitialisations == 1
+    with pytest.raises(ValueError, match="time must increase"):
+        pipe.update(rec.sample(10))
