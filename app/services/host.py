@@ -112,9 +112,11 @@ def build_source(spec: dict[str, Any], exercise: str) -> Source:
     if kind == "simulator":
         from pipeline.simulate import LiveSimulator, SimParams
 
-        sim_exercise = exercise if exercise != "free" else "squats"
-        params = SimParams(exercise=sim_exercise, rate_hz=float(spec.get("rate_hz", 100.0)))
-        sim = LiveSimulator(params, np.random.default_rng(spec.get("seed")))
+        sim_exercise = exercise.replace(
+            "-", "_"
+        )  # the API's "knee-extension" is the simulator's "knee_extension"
+        params = SimParams(exercise=sim_exercise, rate_hz=float(spec.get("rate_hz", 100.0)))  # type: ignore[arg-type]
+        sim = LiveSimulator(params, rng=np.random.default_rng(spec.get("seed")))
         return IteratorSource(iter(sim), kind="simulator", realtime=True)
     if kind == "replay":
         from pipeline.recording import read_csv
