@@ -74,7 +74,10 @@ A_STILL = 21
 A_PREV_T = 22
 A_DELTA_FULL = 23  # δ + branch·π, rad
 A_T_CONV = 24  # s since the axis converged (0 while not converged)
-N_ASTATE = 25
+A_MAG_T = 25  # time of the last sample with both magnetometers (-inf: none)
+A_ANCHOR = 26  # rad added to the angle to keep it continuous over an axis re-initialisation
+A_ANCHOR_PENDING = 27  # 1: re-anchor at the next convergence
+N_ASTATE = 28
 
 # quaternion rows in the (6, 4) array `zq`
 ZQ1 = 0  # zero pose q1, q2
@@ -131,6 +134,7 @@ def new_angle_state() -> tuple[FloatArray, FloatArray]:
     st[A_SIGN] = 1.0
     st[A_FLEX] = 1.0
     st[A_PREV_T] = math.nan
+    st[A_MAG_T] = -math.inf
     zq = np.zeros((6, 4))
     zq[ZQ1, 0] = zq[ZQ2, 0] = 1.0
     return st, zq
@@ -309,13 +313,16 @@ def track_zero_pose(
         st[A_ALPHA_INIT] = 0.0
         st[A_FLEX_POS] = 0.0
         st[A_FLEX_NEG] = 0.0
+        st[A_ANCHOR] = 0.0
+        st[A_ANCHOR_PENDING] = 0.0
     return events
 
 
 @nb.njit(cache=True)
 def heading_and_branch(
     cfg: FloatArray, st: FloatArray, r1: FloatArray, r2: FloatArray, j1: FloatArray, j2: FloatArray,
-    g1: FloatArray, g2: FloatArray, dt: float, moving: bool, converged: bool, work: FloatArray,
+    g1: FloatArray, g2: FloatArray, dt: float, moving: bool, converged: bool, mag_recent: bool,
+    work: FloatArray,
 ) -> int:  # fmt: skip
     """Update the hinge-based relative heading δ and its branch. Returns EV_BRANCH on a switch.
 
@@ -356,6 +363,15 @@ def heading_and_branch(
         if st[A_E0 + other] < cfg[K_BRANCH_RATIO] * st[A_E0 + cur] and st[A_E0 + cur] > 1e-4:
             st[A_BRANCH] = float(other)
             events |= EV_BRANCH
+        elif mag_recent:
+            # both sensors see the magnetic field: their headings already agree, δ ≈ 0 is the natural
+            # branch; only decisive gyro evidence (a disturbed field) overrides it
+            preferred = 0 if abs(_wrap(st[A_DELTA])) <= 0.5 * math.pi else 1
+            if preferred != cur and not (
+                st[A_E0 + cur] < cfg[K_BRANCH_RATIO] * st[A_E0 + preferred] and st[A_E0 + preferred] > 1e-4
+            ):
+                st[A_BRANCH] = float(preferred)
+                events |= EV_BRANCH
     st[A_DELTA_FULL] = st[A_DELTA] + st[A_BRANCH] * math.pi
     return events
 
@@ -412,7 +428,12 @@ def angle_step(
                     st[A_FLEX] = f
                     events |= EV_BRANCH
     f = st[A_FLEX]
-    target = f * meas
+    if st[A_ANCHOR_PENDING] != 0.0 and converged:
+        # the axis re-converged after a re-initialisation (sensor slipped): continue from the
+        # gyro-integrated angle instead of jumping to a zero pose taken with the old mounting
+        st[A_ANCHOR_PENDING] = 0.0
+        st[A_ANCHOR] = _wrap(st[A_ALPHA] - f * meas)
+    target = f * meas + st[A_ANCHOR]
     if events or st[A_ALPHA_INIT] == 0.0:
         st[A_ALPHA] = target
         st[A_ALPHA_INIT] = 1.0
@@ -422,6 +443,8 @@ def angle_step(
         )
         pred = st[A_ALPHA] + dt * rate
         k = min(1.0, dt / (cfg[K_FUSION_TAU] if converged else cfg[K_FUSION_TAU_UNCONV]))
+        if st[A_ANCHOR_PENDING] != 0.0:
+            k = 0.0  # re-converging: gyro only
         st[A_ALPHA] = pred + k * _wrap(target - pred)
     st[A_BIAS] = -math.degrees(f * alpha_0)
     return events

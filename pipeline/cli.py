@@ -130,7 +130,12 @@ def cmd_validate(args: argparse.Namespace) -> int:
 def _add_pipeline_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--filter", choices=FILTER_NAMES, default=DEFAULT_FILTER, help="orientation filter")
     p.add_argument("--particles", type=int, default=PipelineParams().n_particles, help="axis particles")
-    p.add_argument("--model", choices=("seel", "thesis"), default="seel", help="hinge constraint model")
+    p.add_argument(
+        "--model",
+        choices=("seel", "thesis", "hybrid"),
+        default=PipelineParams().model,
+        help="hinge constraint model",
+    )
     p.add_argument("--seed", type=int, default=0, help="random seed of the particle filter")
     p.add_argument("--zero-pose-window", type=float, default=1.0, help="still seconds for the auto zero pose")
     p.add_argument("--no-auto-zero", action="store_true", help="do not take the zero pose at the start")

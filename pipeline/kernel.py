@@ -14,8 +14,10 @@ from numpy.typing import NDArray
 
 from pipeline.angle import (
     A_ALPHA,
+    A_ANCHOR_PENDING,
     A_BIAS,
     A_DELTA_FULL,
+    A_MAG_T,
     A_PREV_T,
     A_SIGN,
     A_T,
@@ -26,9 +28,10 @@ from pipeline.angle import (
     quat_to_matrix,
     track_zero_pose,
 )
-from pipeline.axis.model import THESIS
+from pipeline.axis.model import SEEL
 from pipeline.axis.particle_filter import (
     C_MODEL,
+    EV_REINIT,
     S_CONVERGED,
     S_SPREAD1,
     S_SPREAD2,
@@ -66,9 +69,10 @@ def run_block(
     dir1: FloatArray, dir2: FloatArray,
     kcfg: FloatArray, kst: FloatArray, zq: FloatArray, rcfg: FloatArray, rst: FloatArray,
     t: FloatArray, g1: FloatArray, a1: FloatArray, g2: FloatArray, a2: FloatArray,
-    q1: FloatArray, q2: FloatArray, rng: np.random.Generator, out: FloatArray,
+    q1: FloatArray, q2: FloatArray, mag: FloatArray, rng: np.random.Generator, out: FloatArray,
 ) -> None:  # fmt: skip
-    """Process samples t (n,) s; g, a (n, 3) rad/s, m/s² in sensor frames; q (n, 4) q_earth_sensor.
+    """Process samples t (n,) s; g, a (n, 3) rad/s, m/s² in sensor frames; q (n, 4) q_earth_sensor;
+    mag (n,) 1.0 where both sensors delivered a magnetometer sample.
 
     Writes out (n, N_OUT), see the O_* columns.
     """
@@ -81,7 +85,7 @@ def run_block(
     j2s = np.empty(3)
     d1 = np.zeros(3)
     d2 = np.zeros(3)
-    thesis = int(acfg[C_MODEL]) == THESIS
+    thesis = int(acfg[C_MODEL]) != SEEL
     for k in range(t.shape[0]):
         prev = kst[A_PREV_T]
         dt = t[k] - prev if prev == prev else 0.0
@@ -92,9 +96,13 @@ def run_block(
         quat_to_matrix(q2[k], r2)
         still = is_still(kcfg, g1[k], g2[k], a1[k], a2[k])
         events = track_zero_pose(kcfg, kst, zq, t[k], still, q1[k], q2[k])
+        if mag[k] != 0.0:
+            kst[A_MAG_T] = t[k]
+        mag_recent = t[k] - kst[A_MAG_T] < 1.0
         events |= heading_and_branch(
-            kcfg, kst, r1, r2, est[0], est[1], g1[k], g2[k], dt, not still, asc[S_CONVERGED] != 0.0, work
-        )
+            kcfg, kst, r1, r2, est[0], est[1], g1[k], g2[k], dt, not still, asc[S_CONVERGED] != 0.0,
+            mag_recent, work,
+        )  # fmt: skip
         if thesis:
             c, s = math.cos(kst[A_DELTA_FULL]), math.sin(kst[A_DELTA_FULL])
             rz[0, 0], rz[0, 1], rz[0, 2] = c, -s, 0.0
@@ -110,6 +118,8 @@ def run_block(
                 acfg, asc, p1, p2, logw, w, ll, anc, tmp1, tmp2, est, m1, m2, dir1, dir2,
                 g1[k], g2[k], d1, d2, dt, rng,
             )  # fmt: skip
+            if events & EV_REINIT:
+                kst[A_ANCHOR_PENDING] = 1.0
         converged = asc[S_CONVERGED] != 0.0
         events |= angle_step(
             kcfg,

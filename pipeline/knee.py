@@ -265,6 +265,7 @@ class KneePipeline:
             np.asarray(sample.acc2, dtype=np.float64).reshape(1, 3),
             q1.reshape(1, 4),
             q2.reshape(1, 4),
+            np.array([1.0 if sample.mag1 is not None and sample.mag2 is not None else 0.0]),
         )
         self._prev_t = sample.t
         return self._frame(out[0], q1, q2)
@@ -313,7 +314,7 @@ class KneePipeline:
     # --- internals --------------------------------------------------------------------------------
     def _run(
         self, t: FloatArray, g1: FloatArray, a1: FloatArray, g2: FloatArray, a2: FloatArray,
-        q1: FloatArray, q2: FloatArray,
+        q1: FloatArray, q2: FloatArray, mag: FloatArray,
     ) -> FloatArray:  # fmt: skip
         ax = self._ax
         out = np.empty((t.shape[0], N_OUT))
@@ -322,7 +323,7 @@ class KneePipeline:
             ax.m1, ax.m2, ax.dir1, ax.dir2, self._kcfg, self._kst, self._zq, self._rcfg, self._rst,
             np.ascontiguousarray(t), np.ascontiguousarray(g1), np.ascontiguousarray(a1),
             np.ascontiguousarray(g2), np.ascontiguousarray(a2), np.ascontiguousarray(q1),
-            np.ascontiguousarray(q2), self._rng, out,
+            np.ascontiguousarray(q2), np.ascontiguousarray(mag, dtype=np.float64), self._rng, out,
         )  # fmt: skip
         if self._n == 0:
             self._t0 = float(t[0])
@@ -366,7 +367,13 @@ class KneePipeline:
             raise ValueError(f"time must increase strictly: row {row} has t={rec.t[row]!r}")
         q1 = self._filters[0].update_batch(rec.gyr1, rec.acc1, rec.mag1, dt)
         q2 = self._filters[1].update_batch(rec.gyr2, rec.acc2, rec.mag2, dt)
-        out = self._run(rec.t, rec.gyr1, rec.acc1, rec.gyr2, rec.acc2, q1, q2)
+        if rec.mag1 is not None and rec.mag2 is not None:
+            mag = (np.all(np.isfinite(rec.mag1), axis=1) & np.all(np.isfinite(rec.mag2), axis=1)).astype(
+                float
+            )
+        else:
+            mag = np.zeros(n)
+        out = self._run(rec.t, rec.gyr1, rec.acc1, rec.gyr2, rec.acc2, q1, q2, mag)
         self._prev_t = float(rec.t[-1])
         return Result(
             t=rec.t.copy(),

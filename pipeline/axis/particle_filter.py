@@ -29,7 +29,7 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
-from pipeline.axis.model import MODEL_NAMES, SEEL, seel_loglik, thesis_loglik
+from pipeline.axis.model import MODEL_NAMES, SEEL, THESIS, seel_loglik, thesis_loglik
 from pipeline.axis.resampling import RESAMPLING_SCHEMES, effective_sample_size, resample
 from pipeline.axis.sphere import dominant_direction, draw_around, draw_uniform, principal_axis
 
@@ -101,7 +101,7 @@ class AxisParams:
     roughening_k: float = 0.5
     roughening_min_deg: float = 0.2
     roughening_max_deg: float = 15.0
-    divergence_threshold: float = 9.0  # best residual / σ, squared, sustained
+    divergence_threshold: float = 25.0  # best residual / σ, squared, sustained
     divergence_tau_s: float = 1.5
     divergence_min_motion_s: float = 4.0
     warm_fraction: float = 0.25
@@ -268,10 +268,16 @@ def axis_step(
     widen = 1.0 + cfg[C_ANNEAL_GAIN] * math.exp(-t_motion / cfg[C_ANNEAL_TAU])
     var_eff = var * widen * widen
     inv_two_var = (dt / cfg[C_DT_REF]) / (2.0 * var_eff)
-    if int(cfg[C_MODEL]) == SEEL:
+    model = int(cfg[C_MODEL])
+    if model == SEEL:
         best = seel_loglik(p1, p2, g1, g2, inv_two_var, ll)
-    else:
+    elif model == THESIS:
         best = thesis_loglik(p1, p2, d1, d2, inv_two_var, ll)
+    else:
+        best = seel_loglik(p1, p2, g1, g2, inv_two_var, ll)
+        for i in range(n):
+            logw[i] += ll[i]
+        best = max(best, thesis_loglik(p1, p2, d1, d2, inv_two_var, ll))
     for i in range(n):
         logw[i] += ll[i]
     normalise_weights(logw, w)
