@@ -177,8 +177,12 @@ def aqua_run(
     s: NDArray[np.float64],
     out_q: NDArray[np.float64],
     out_dist: NDArray[np.bool_],
-) -> None:
+) -> int:
     """Run AQUA over a block of samples, updating ``s`` in place.
+
+    Returns -1 when every row was processed, else the index of the first invalid row (non-finite gyr/acc,
+    a magnetometer row that is neither all finite nor all NaN, dt not positive and finite); the state is
+    then left as after the previous row and the outputs from that row on are not written.
 
     Args:
         gyr, acc: (N, 3) rad/s, m/s², sensor frame; finite.
@@ -193,12 +197,16 @@ def aqua_run(
     slerp_th = c[C_SLERP_TH]
     for i in range(n):
         h = dt[i]
+        if not (h > 0.0 and math.isfinite(h)):
+            return i
         gx = gyr[i, 0]
         gy = gyr[i, 1]
         gz = gyr[i, 2]
         ax = acc[i, 0]
         ay = acc[i, 1]
         az = acc[i, 2]
+        if not (math.isfinite(gx + gy + gz) and math.isfinite(ax + ay + az)):
+            return i
         an = math.sqrt(ax * ax + ay * ay + az * az)
         mag_ok = False
         mx = 0.0
@@ -209,6 +217,8 @@ def aqua_run(
             my = mag[i, 1]
             mz = mag[i, 2]
             mag_ok = math.isfinite(mx) and math.isfinite(my) and math.isfinite(mz)
+            if not mag_ok and not (math.isnan(mx) and math.isnan(my) and math.isnan(mz)):
+                return i
             if mag_ok and mx * mx + my * my + mz * mz <= 0.0:
                 mag_ok = False
         s[S_MAG_DT] += h
@@ -361,6 +371,7 @@ def aqua_run(
         for k in range(4):
             out_q[i, k] = s[S_Q + k]
         out_dist[i] = s[S_MAG_DIST] != 0.0
+    return -1
 
 
 @njit(cache=True, inline="always")

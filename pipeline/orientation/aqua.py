@@ -30,11 +30,22 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from pipeline.orientation import _aqua_kernel as kern
-from pipeline.orientation.base import FloatArray, check_batch, check_dt, check_vec3
+from pipeline.orientation.base import (
+    FloatArray,
+    OrientationInputError,
+    check_batch,
+    check_dt,
+    check_mag3,
+    check_vec3,
+)
 
 
 class AquaParamsError(ValueError):
     """An AquaParams field is out of range."""
+
+
+def _is_vec3(x: object) -> bool:
+    return type(x) is np.ndarray and x.shape == (3,) and x.dtype == np.float64
 
 
 @dataclass(frozen=True, slots=True)
@@ -228,15 +239,29 @@ class AquaFilter:
         return self._s[kern.S_BIAS : kern.S_BIAS + 3].copy()
 
     def update(self, gyr: ArrayLike, acc: ArrayLike, mag: ArrayLike | None, dt: float) -> FloatArray:
-        """One sample: gyr (3,) rad/s, acc (3,) m/s², mag (3,) or None, dt s; returns (4,) q_earth_sensor."""
-        self._g1[0] = check_vec3(gyr, "gyr")
-        self._a1[0] = check_vec3(acc, "acc")
-        if mag is None:
-            self._m1[0] = np.nan
+        """One sample: gyr (3,) rad/s, acc (3,) m/s², mag (3,) or None, dt s; returns (4,) q_earth_sensor.
+
+        A (3,) float ndarray takes a fast path (finiteness is checked inside the kernel); anything else is
+        converted and checked first. An all-NaN ``mag`` means "no new sample", like None.
+        """
+        if _is_vec3(gyr) and _is_vec3(acc) and (mag is None or _is_vec3(mag)):
+            self._g1[0] = gyr
+            self._a1[0] = acc
+            self._m1[0] = np.nan if mag is None else mag
         else:
-            self._m1[0] = check_vec3(mag, "mag")
-        self._d1[0] = check_dt(dt)
-        kern.aqua_run(self._g1, self._a1, self._m1, self._d1, self._c, self._s, self._q1, self._dist1)
+            self._g1[0] = check_vec3(gyr, "gyr")
+            self._a1[0] = check_vec3(acc, "acc")
+            self._m1[0] = np.nan if mag is None else check_mag3(mag)
+        self._d1[0] = dt if isinstance(dt, float) else check_dt(dt)
+        bad = kern.aqua_run(self._g1, self._a1, self._m1, self._d1, self._c, self._s, self._q1, self._dist1)
+        if bad >= 0:
+            # rejected before any state change: find out which input was wrong for the message
+            check_vec3(gyr, "gyr")
+            check_vec3(acc, "acc")
+            if mag is not None:
+                check_mag3(mag)
+            check_dt(dt)
+            raise OrientationInputError("invalid sample")  # pragma: no cover - one check above raises
         q: FloatArray = self._q1[0].copy()
         return q
 
@@ -253,5 +278,7 @@ class AquaFilter:
         g, a, m, d = check_batch(gyr, acc, mag, dt)
         out = np.empty((g.shape[0], 4))
         dist = np.empty(g.shape[0], dtype=np.bool_)
-        kern.aqua_run(g, a, self._no_mag if m is None else m, d, self._c, self._s, out, dist)
+        bad = kern.aqua_run(g, a, self._no_mag if m is None else m, d, self._c, self._s, out, dist)
+        if bad >= 0:  # check_batch already rejects what the kernel rejects
+            raise OrientationInputError(f"invalid input in row {bad}")
         return out, dist

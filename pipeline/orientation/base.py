@@ -10,6 +10,7 @@ Contract: ``update_batch`` returns exactly what N calls of ``update`` would (bit
 
 from __future__ import annotations
 
+import math
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -80,10 +81,18 @@ def check_vec3(value: ArrayLike, name: str) -> FloatArray:
     return arr
 
 
+def check_mag3(mag: ArrayLike) -> FloatArray:
+    """A (3,) magnetometer sample: all finite, or all NaN (= no new sample), else OrientationInputError."""
+    m = np.asarray(mag, dtype=np.float64)
+    if m.shape == (3,) and np.all(np.isnan(m)):
+        return m
+    return check_vec3(m, "mag")
+
+
 def check_dt(dt: float) -> float:
     """A positive finite time step in s, or OrientationInputError."""
     value = float(dt)
-    if not (value > 0.0 and np.isfinite(value)):
+    if not (value > 0.0 and math.isfinite(value)):
         raise OrientationInputError(f"dt must be a positive finite number of seconds, got {dt!r}")
     return value
 

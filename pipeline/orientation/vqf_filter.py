@@ -28,11 +28,15 @@ import numpy as np
 import vqf
 from numpy.typing import ArrayLike
 
-from pipeline.orientation.base import FloatArray, check_batch, check_dt, check_vec3
+from pipeline.orientation.base import FloatArray, check_batch, check_dt, check_mag3, check_vec3
 
 
 class VqfParamsError(ValueError):
     """A VqfParams field is out of range."""
+
+
+def _is_vec3(x: object) -> bool:
+    return type(x) is np.ndarray and x.shape == (3,) and x.dtype == np.float64
 
 
 @dataclass(frozen=True, slots=True)
@@ -91,7 +95,7 @@ class VqfFilter:
             restBiasEstEnabled=p.rest_bias_est,
             magDistRejectionEnabled=p.mag_dist_rejection,
         )
-        self._zero3 = np.zeros(3)
+        self._buf = np.zeros((3, 3))  # rows: gyr, acc, mag of the online sample
         self._initialized = False
 
     def reset(self) -> None:
@@ -124,13 +128,30 @@ class VqfFilter:
         return np.asarray(b, dtype=np.float64)
 
     def update(self, gyr: ArrayLike, acc: ArrayLike, mag: ArrayLike | None, dt: float) -> FloatArray:
-        """One sample: gyr (3,) rad/s, acc (3,) m/s², mag (3,) or None, dt s (validated, not used)."""
-        g = check_vec3(gyr, "gyr")
-        a = check_vec3(acc, "acc")
-        m = self._zero3 if mag is None else check_vec3(mag, "mag")
-        check_dt(dt)
-        self._vqf.update(g, a, m)
-        if np.any(a != 0.0):
+        """One sample: gyr (3,) rad/s, acc (3,) m/s², mag (3,) or None, dt s (validated, not used).
+
+        An all-NaN ``mag`` means "no new sample", like None.
+        """
+        buf = self._buf
+        if _is_vec3(gyr) and _is_vec3(acc) and (mag is None or _is_vec3(mag)):
+            buf[0] = gyr
+            buf[1] = acc
+            buf[2] = 0.0 if mag is None else mag
+        else:
+            buf[0] = check_vec3(gyr, "gyr")
+            buf[1] = check_vec3(acc, "acc")
+            buf[2] = 0.0 if mag is None else check_mag3(mag)
+        if np.isnan(buf[2, 0]) and np.all(np.isnan(buf[2])):
+            buf[2] = 0.0  # no new magnetometer sample: VQF ignores [0 0 0]
+        flat = buf.reshape(-1)
+        if not (math.isfinite(flat.dot(flat)) and isinstance(dt, float) and dt > 0.0 and math.isfinite(dt)):
+            check_vec3(gyr, "gyr")
+            check_vec3(acc, "acc")
+            if mag is not None:
+                check_mag3(mag)
+            check_dt(dt)
+        self._vqf.update(buf[0], buf[1], buf[2])
+        if not self._initialized and np.any(buf[1] != 0.0):
             self._initialized = True
         return self.quat
 

@@ -116,6 +116,14 @@ def test_input_validation(name: str) -> None:
         f.update([0.0, 0.0, 0.0], [0.0, 0.0, G], None, 0.0)
     with pytest.raises(OrientationInputError, match="acc"):
         f.update([0.0, 0.0, 0.0], [0.0, np.nan, G], None, 0.01)
+    with pytest.raises(OrientationInputError, match="mag"):
+        f.update(np.zeros(3), np.array([0.0, 0.0, G]), np.array([1.0, np.nan, 2.0]), 0.01)
+    with pytest.raises(OrientationInputError, match="gyr"):
+        f.update(np.array([0.0, np.inf, 0.0]), np.array([0.0, 0.0, G]), None, 0.01)
+    with pytest.raises(OrientationInputError, match="dt"):
+        f.update(np.zeros(3), np.array([0.0, 0.0, G]), None, float("nan"))
+    # rejected samples leave the filter untouched
+    assert not f.initialized
     gyr = np.zeros((3, 3))
     acc = np.tile([0.0, 0.0, G], (3, 1))
     mag = np.tile(MAG_EARTH, (3, 1))
@@ -313,6 +321,21 @@ def test_online_equals_batch(name: str, with_mag: bool) -> None:
         for s in (slice(0, 1), slice(1, 333), slice(333, None))
     ]
     np.testing.assert_array_equal(np.concatenate(parts), q_batch)
+
+
+@pytest.mark.parametrize("name", FILTER_NAMES)
+def test_all_nan_mag_online_means_no_sample(name: str) -> None:
+    rng = np.random.default_rng(12)
+    m = synth_motion(rng, duration=1.0, rate=100.0)
+    a = make_orientation_filter(name, rate_hz=100.0)
+    b = make_orientation_filter(name, rate_hz=100.0)
+    for k in range(len(m.dt)):
+        mag = m.mag[k] if k % 3 == 0 else None
+        qa = a.update(m.gyr[k], m.acc[k], mag, m.dt[k])
+        qb = b.update(
+            m.gyr[k].tolist(), m.acc[k].tolist(), np.full(3, np.nan) if mag is None else mag, m.dt[k]
+        )
+        np.testing.assert_array_equal(qa, qb)
 
 
 @pytest.mark.parametrize("name", FILTER_NAMES)
