@@ -442,9 +442,9 @@ def angle_step(
             j2s[0] * g2[0] + j2s[1] * g2[1] + j2s[2] * g2[2] - (j1[0] * g1[0] + j1[1] * g1[1] + j1[2] * g1[2])
         )
         pred = st[A_ALPHA] + dt * rate
-        k = min(1.0, dt / (cfg[K_FUSION_TAU] if converged else cfg[K_FUSION_TAU_UNCONV]))
+        gain = min(1.0, dt / (cfg[K_FUSION_TAU] if converged else cfg[K_FUSION_TAU_UNCONV]))
         if st[A_ANCHOR_PENDING] != 0.0:
-            k = 0.0  # re-converging: gyro only
-        st[A_ALPHA] = pred + k * _wrap(target - pred)
+            gain = 0.0  # re-converging: gyro only
+        st[A_ALPHA] = pred + gain * _wrap(target - pred)
     st[A_BIAS] = -math.degrees(f * alpha_0)
     return events
