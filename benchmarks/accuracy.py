@@ -22,7 +22,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +34,9 @@ if str(REPO) not in sys.path:
 
 from pipeline import PipelineParams, process  # noqa: E402
 from pipeline.recording import read_csv  # noqa: E402
+from pipeline.simulate import Exercise, SimParams, simulate  # noqa: E402
 from pipeline.validation import (  # noqa: E402
+    AngleComparison,
     axis_error_deg,
     compare_angles,
     load_reference,
@@ -219,7 +221,7 @@ def run_dfjimu(params: PipelineParams, seeds: Sequence[int], log: Callable[[str]
 
 @dataclass(frozen=True)
 class SimCase:
-    exercise: str
+    exercise: Exercise
     sensors: str  # "9D" | "6D"
     condition: str  # "ideal" | "soft tissue + off-axis" | "slip"
     overrides: dict[str, Any] = field(default_factory=dict)
@@ -235,8 +237,13 @@ class SimRow:
     sign: int
     nan_pct: float
     axis_at_10: float
-    reconverge: float
+    axis_settled: float
     seconds: float
+    # slip cases only (NaN otherwise)
+    pre_slip: float = math.nan
+    reconverge: float = math.nan
+    post_slip: float = math.nan
+    offset_jump: float = math.nan
 
 
 def target_for(case: SimCase) -> tuple[float, float, str]:
@@ -250,107 +257,98 @@ def target_for(case: SimCase) -> tuple[float, float, str]:
     return 3.0, 3.0, "angle < 3°, axis < 3° at 10 s"
 
 
-def sim_cases(quick: bool) -> list[SimCase]:
-    from pipeline.simulate import SimParams
+#: soft tissue + off-axis: wobble of each sensor on its bone and 4° of coupled ab/adduction and rotation
+SOFT_TISSUE: dict[str, Any] = {"soft_tissue": True, "off_axis_deg": 4.0}
+#: sensor 2 re-mounted at a new random orientation half-way through a 60 s walk
+SLIP: dict[str, Any] = {"slip_at_s": 30.0, "duration_s": 60.0}
 
-    names = {f.name for f in fields(SimParams)}
-    exercises = ("walking", "squats") if quick else ("walking", "squats", "knee_extension", "free")
+
+def sim_cases(quick: bool) -> list[SimCase]:
+    exercises: tuple[Exercise, ...] = (
+        ("walking", "squats") if quick else ("walking", "squats", "knee_extension", "free")
+    )
     cases: list[SimCase] = []
     for ex in exercises:
         for sensors in ("9D", "6D"):
-            cases.append(SimCase(ex, sensors, "ideal", sim_overrides(names, sensors, "ideal")))
+            mag = {"magnetometer": sensors == "9D"}
+            cases.append(SimCase(ex, sensors, "ideal", mag))
             if not quick or ex == "walking":
-                cases.append(
-                    SimCase(ex, sensors, "soft tissue + off-axis", sim_overrides(names, sensors, "soft"))
-                )
-    for sensors in ("9D", "6D") if not quick else ("9D",):
-        cases.append(SimCase("walking", sensors, "slip", sim_overrides(names, sensors, "slip")))
+                cases.append(SimCase(ex, sensors, "soft tissue + off-axis", {**mag, **SOFT_TISSUE}))
+    for sensors in ("9D",) if quick else ("9D", "6D"):
+        cases.append(SimCase("walking", sensors, "slip", {"magnetometer": sensors == "9D", **SLIP}))
     return cases
 
 
-def sim_overrides(names: set[str], sensors: str, condition: str) -> dict[str, Any]:
-    """SimParams keyword overrides for a grid cell (only fields the simulator has)."""
-    o: dict[str, Any] = {}
-    if "magnetometer" in names:
-        o["magnetometer"] = sensors == "9D"
-    elif "with_mag" in names:
-        o["with_mag"] = sensors == "9D"
-    if condition == "soft":
-        o.update(SOFT_TISSUE)
-    if condition == "slip":
-        o.update(SLIP)
-    return {k: v for k, v in o.items() if k in names}
+def window_comparison(result: Any, truth: Any, start: float, stop: float) -> AngleComparison:
+    """Angle comparison on start ≤ t < stop only (its own offset, sign and lag)."""
+    sel = (truth.t >= start) & (truth.t < stop)
+    return compare_angles(result.t, result.angle_deg, truth.t, np.where(sel, truth.angle_deg, np.nan))
 
 
-#: soft tissue + off-axis settings (set to the simulator's field names once it lands)
-SOFT_TISSUE: dict[str, Any] = {}
-SLIP: dict[str, Any] = {}
+def run_one(case: SimCase, seed: int, params: PipelineParams) -> SimRow:
+    sim = simulate(SimParams(exercise=case.exercise, **case.overrides), np.random.default_rng(seed))
+    rec, truth = sim.recording, sim.truth
+    t0 = time.perf_counter()
+    result = process(rec, params, seed=seed)
+    secs = time.perf_counter() - t0
+    whole = compare_angles(result.t, result.angle_deg, truth.t, truth.angle_deg)
+    late = compare_angles(result.t, result.angle_deg, truth.t, truth.angle_deg, t_min=truth.t[0] + SETTLE_S)
+    err = np.fmax(axis_error_deg(result.j1, truth.j1), axis_error_deg(result.j2, truth.j2))
+    moving = np.flatnonzero(truth.moving)
+    t_motion = float(truth.t[moving[0]]) if moving.size else float(truth.t[0])
+    k10 = int(np.searchsorted(result.t, t_motion + SETTLE_S))
+    row = SimRow(
+        case=case,
+        seed=seed,
+        whole=whole.rmse_deg,
+        settled=late.rmse_deg,
+        settled_raw=late.rmse_no_offset_deg,
+        sign=late.sign,
+        nan_pct=100.0 * whole.nan_fraction,
+        axis_at_10=float(err[min(k10, err.size - 1)]),
+        axis_settled=float(np.nanmedian(err[result.t >= truth.t[0] + SETTLE_S])),
+        seconds=secs,
+    )
+    t_slip = case.overrides.get("slip_at_s")
+    if t_slip is not None:
+        end = float(truth.t[-1]) + 1.0
+        pre = window_comparison(result, truth, truth.t[0] + SETTLE_S, t_slip)
+        post = window_comparison(result, truth, t_slip + SETTLE_S, end)
+        row.pre_slip = pre.rmse_deg
+        row.post_slip = post.rmse_deg
+        row.offset_jump = (post.offset_deg - pre.offset_deg + 180.0) % 360.0 - 180.0
+        row.reconverge = settling_time(result.t, err, 3.0, t_start=t_slip)
+    return row
 
 
 def run_sim(
     params: PipelineParams, seeds: Sequence[int], quick: bool, log: Callable[[str], None]
 ) -> list[str]:
-    out = ["## Simulator: truth known exactly", ""]
-    try:
-        from pipeline.simulate import SimParams, simulate
-    except ImportError as missing:
-        return [*out, f"*Skipped: pipeline.simulate is not available ({missing}).*", ""]
     rows: list[SimRow] = []
     for case in sim_cases(quick):
         for seed in seeds:
-            sim = simulate(SimParams(exercise=case.exercise, **case.overrides), np.random.default_rng(seed))
-            rec, truth = sim.recording, sim.truth
-            t0 = time.perf_counter()
-            result = process(rec, params, seed=seed)
-            secs = time.perf_counter() - t0
-            whole = compare_angles(result.t, result.angle_deg, truth.t, truth.angle_deg)
-            late = compare_angles(
-                result.t, result.angle_deg, truth.t, truth.angle_deg, t_min=truth.t[0] + SETTLE_S
-            )
-            err = np.fmax(axis_error_deg(result.j1, truth.j1), axis_error_deg(result.j2, truth.j2))
-            t_motion = motion_start(truth.t, truth.angle_deg)
-            k10 = int(np.searchsorted(result.t, t_motion + SETTLE_S))
-            axis10 = float(err[min(k10, err.size - 1)])
-            reconv = math.nan
-            t_slip = slip_time(sim)
-            if t_slip is not None:
-                reconv = settling_time(result.t, err, 3.0, t_start=t_slip)
-            row = SimRow(
-                case=case,
-                seed=seed,
-                whole=whole.rmse_deg,
-                settled=late.rmse_deg,
-                settled_raw=late.rmse_no_offset_deg,
-                sign=late.sign,
-                nan_pct=100.0 * whole.nan_fraction,
-                axis_at_10=axis10,
-                reconverge=reconv,
-                seconds=secs,
-            )
+            row = run_one(case, seed, params)
             rows.append(row)
             log(
                 f"sim {case.exercise} {case.sensors} {case.condition} seed {seed}: t≥10 {row.settled:.2f}°, "
-                f"axis@10 {axis10:.2f}° ({secs:.1f} s)"
+                f"axis@10 {row.axis_at_10:.2f}° ({row.seconds:.1f} s)"
             )
-    out += sim_tables(rows, seeds)
-    return out
+    return ["## Simulator: truth known exactly", "", *sim_tables(rows, seeds)]
 
 
-def motion_start(t: np.ndarray, angle_deg: np.ndarray) -> float:
-    """First time the true knee angle moves faster than 5°/s (the start of motion), s."""
-    rate = np.abs(np.gradient(angle_deg, t))
-    moving = np.flatnonzero(rate > 5.0)
-    return float(t[moving[0]]) if moving.size else float(t[0])
+def mean_worst(vals: Sequence[float]) -> tuple[float, float]:
+    """Mean and maximum; NaN for both if any value is NaN (a failed run is not averaged away)."""
+    a = np.asarray(vals, dtype=float)
+    if a.size == 0 or not np.isfinite(a).all():
+        return math.nan, math.nan
+    return float(np.mean(a)), float(np.max(a))
 
 
-def slip_time(sim: Any) -> float | None:
-    """Time of the sensor slip from the simulation's truth, if it has one (s)."""
-    for owner in (sim.truth, sim):
-        for name in ("slip_t", "t_slip", "slip_time_s"):
-            v = getattr(owner, name, None)
-            if v is not None and math.isfinite(float(v)):
-                return float(v)
-    return None
+def cell(vals: Sequence[float], unit: str = "°") -> str:
+    m, w = mean_worst(vals)
+    if not math.isfinite(m):
+        return "never" if unit == " s" else "—"
+    return f"{m:.2f}{unit} ({w:.2f})" if len(vals) > 1 else f"{m:.2f}{unit}"
 
 
 def sim_tables(rows: list[SimRow], seeds: Sequence[int]) -> list[str]:
@@ -358,47 +356,59 @@ def sim_tables(rows: list[SimRow], seeds: Sequence[int]) -> list[str]:
     for r in rows:
         if r.case not in cases:
             cases.append(r.case)
+    grid = [c for c in cases if c.condition != "slip"]
+    slips = [c for c in cases if c.condition == "slip"]
     out = [
-        f"Each line: mean over {len(seeds)} seed(s) (worst seed in brackets). Angle RMSE after the best",
-        "offset and sign (lag ±3); `raw` without offset removal (zero known in the simulator); axis error =",
-        "worse of j1/j2 against the true axis, 10 s after the true motion starts; slip: time after the slip",
-        "until the axis error stays under 3°.",
+        f"Cells: mean over {len(seeds)} seed(s), worst seed in brackets. Angle RMSE after the best constant",
+        "offset and sign (lag ±3 samples); `raw` = no offset removed (the simulator's zero is the standing",
+        "pose the pipeline zeroes on); axis error = worse of j1/j2 against the true axis, at 10 s after the",
+        "true motion starts, and its median over t ≥ 10 s. Soft tissue = 5-15 Hz wobble of each sensor",
+        "(1-3°, 0.5-1.5 mm); off-axis = 4° ab/adduction + rotation coupled to flexion.",
         "",
-        "| exercise | sensors | condition | t ≥ 10 s RMSE | whole RMSE | raw t ≥ 10 s | axis @10 s "
-        "| slip re-conv. | target | met |",
+        "| exercise | sensors | condition | **t ≥ 10 s RMSE** | whole RMSE | raw t ≥ 10 s | axis @10 s "
+        "| axis median t ≥ 10 s | target | met |",
         "|" + "---|" * 10,
     ]
-    for c in cases:
+    for c in grid:
         rs = [r for r in rows if r.case == c]
         angle_t, axis_t, desc = target_for(c)
-
-        def mean_worst(vals: list[float]) -> tuple[float, float]:
-            a = np.asarray(vals, dtype=float)
-            if not np.isfinite(a).all():
-                return math.nan, math.nan
-            return float(np.mean(a)), float(np.max(a))
-
-        s_mean, s_worst = mean_worst([r.settled for r in rs])
-        w_mean, _ = mean_worst([r.whole for r in rs])
-        raw_mean, _ = mean_worst([r.settled_raw for r in rs])
-        a_mean, a_worst = mean_worst([r.axis_at_10 for r in rs])
-        if c.condition == "slip":
-            rc = [r.reconverge for r in rs]
-            rc_mean, rc_worst = mean_worst(rc)
-            slip_cell = f"{fmt_s(rc_mean)} ({fmt_s(rc_worst)})" if math.isfinite(rc_mean) else "never / n.a."
-            met = math.isfinite(rc_worst) and rc_worst <= 10.0
-        else:
-            slip_cell = ""
-            met = math.isfinite(s_worst) and s_worst < angle_t and math.isfinite(a_worst) and a_worst < axis_t
+        _, s_worst = mean_worst([r.settled for r in rs])
+        _, a_worst = mean_worst([r.axis_at_10 for r in rs])
+        met = math.isfinite(s_worst) and s_worst < angle_t and math.isfinite(a_worst) and a_worst < axis_t
         out.append(
-            f"| {c.exercise} | {c.sensors} | {c.condition} | {fmt(s_mean)}° ({fmt(s_worst)}) "
-            f"| {fmt(w_mean)}° | {fmt(raw_mean)}° | {fmt(a_mean)}° ({fmt(a_worst)}) | {slip_cell} "
+            f"| {c.exercise} | {c.sensors} | {c.condition} | **{cell([r.settled for r in rs])}** "
+            f"| {cell([r.whole for r in rs])} | {cell([r.settled_raw for r in rs])} "
+            f"| {cell([r.axis_at_10 for r in rs])} | {cell([r.axis_settled for r in rs])} "
             f"| {desc} | {'yes' if met else '**no**'} |"
         )
     out.append("")
+    if slips:
+        out += [
+            f"Slip: sensor 2 re-mounted at a new random orientation at t = {SLIP['slip_at_s']:g} s of a "
+            f"{SLIP['duration_s']:g} s walk. Re-convergence = time after the slip until the axis error stays",
+            "under 3°. Angle RMSE before (10 s … slip) and after (slip + 10 s … end), each with its own",
+            "offset;",
+            "`offset jump` = how far the angle's zero moved at the slip (no new zero pose is taken).",
+            "",
+            "| sensors | re-convergence (axis < 3°) | RMSE before slip | RMSE after slip | offset jump "
+            "| target | met |",
+            "|" + "---|" * 7,
+        ]
+        for c in slips:
+            rs = [r for r in rows if r.case == c]
+            _, rc_worst = mean_worst([r.reconverge for r in rs])
+            met = math.isfinite(rc_worst) and rc_worst <= 10.0
+            out.append(
+                f"| {c.sensors} | {cell([r.reconverge for r in rs], ' s')} "
+                f"| {cell([r.pre_slip for r in rs])} "
+                f"| {cell([r.post_slip for r in rs])} | {cell([r.offset_jump for r in rs])} "
+                f"| {target_for(c)[2]} | {'yes' if met else '**no**'} |"
+            )
+        out.append("")
     late = [
         {"exercise": r.case.exercise, "setup": f"{r.case.sensors} {r.case.condition}", "rmse_deg": r.settled}
         for r in rows
+        if r.case.condition != "slip"
     ]
     out += ["t ≥ 10 s angle RMSE (deg), exercise × setup, mean over seeds (thesis Table 4.2 layout):", ""]
     out += [rmse_table(late, ["exercise", "setup"]), ""]

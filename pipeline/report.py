@@ -34,6 +34,7 @@ def plot_angle(
     *,
     title: str = "Knee angle",
     t_settle_s: float | None = None,
+    reference_label: str = "optical reference",
 ) -> Path:
     """Estimate over the reference (top) and their difference (bottom), one PNG.
 
@@ -45,10 +46,11 @@ def plot_angle(
             applied); NaN where there is no estimate.
         title: figure title (e.g. trial name and RMSE).
         t_settle_s: draw a vertical line here (start of the settled window).
+        reference_label: legend label of the reference (e.g. "simulator truth").
     """
     fig = Figure(figsize=(11, 6))
     top, bottom = fig.subplots(2, 1, sharex=True, height_ratios=(3, 1))
-    top.plot(t_ref, angle_ref_deg, color="black", lw=1.2, label="optical reference")
+    top.plot(t_ref, angle_ref_deg, color="black", lw=1.2, label=reference_label)
     top.plot(t_ref, angle_est_deg, color="tab:orange", lw=1.0, label="IMU estimate")
     top.set_ylabel("knee angle (deg)")
     top.set_title(title)
@@ -56,11 +58,17 @@ def plot_angle(
     err = angle_est_deg - angle_ref_deg
     bottom.plot(t_ref, err, color="tab:red", lw=0.8)
     bottom.axhline(0.0, color="grey", lw=0.6)
-    finite = err[np.isfinite(err)]
+    # scale the error panel to the settled window so a bad start does not flatten it; say so if clipped
+    window = np.isfinite(err) & (t_ref >= (t_settle_s if t_settle_s is not None else -np.inf))
+    finite = err[window] if window.any() else err[np.isfinite(err)]
+    label = "error (deg)"
     if finite.size:
-        lim = max(2.0, float(np.percentile(np.abs(finite), 99.5)) * 1.2)
+        lim = max(2.0, float(np.percentile(np.abs(finite), 99.5)) * 1.3)
         bottom.set_ylim(-lim, lim)
-    bottom.set_ylabel("error (deg)")
+        worst = float(np.nanmax(np.abs(err)))
+        if worst > lim:
+            label = f"error (deg)\nclipped, max {worst:.0f}°"
+    bottom.set_ylabel(label)
     bottom.set_xlabel("t (s)")
     if t_settle_s is not None:
         for ax in (top, bottom):
@@ -81,6 +89,7 @@ def plot_axes(
     err2_deg: FloatArray | None = None,
     converged: BoolArray | None = None,
     title: str = "Knee axis",
+    reference_label: str = "optical reference",
 ) -> Path:
     """Axis components over time in both sensor frames, with the reference as dashed lines.
 
@@ -95,6 +104,7 @@ def plot_axes(
         err1_deg, err2_deg: (N,) axis errors to plot in a third panel (log scale), deg.
         converged: (N,) bool, shaded where the pipeline reports convergence.
         title: figure title.
+        reference_label: what the dashed lines are (e.g. "simulator truth").
     """
     with_err = err1_deg is not None or err2_deg is not None
     fig = Figure(figsize=(11, 8 if with_err else 6))
@@ -110,7 +120,7 @@ def plot_axes(
         ax.legend(loc="upper right", ncols=3)
         if converged is not None and converged.any():
             ax.fill_between(t, -1.05, 1.05, where=converged, color="grey", alpha=0.08, lw=0)
-    axes[0].set_title(title + " (dashed: optical reference; shaded: converged)")
+    axes[0].set_title(f"{title} (dashed: {reference_label}; shaded: converged)")
     if with_err:
         ax = axes[2]
         for err, name, colour in ((err1_deg, "sensor 1", "tab:purple"), (err2_deg, "sensor 2", "tab:olive")):

@@ -59,6 +59,8 @@ class ValidationReport:
         truth: reference axis, angle and glitch rows.
         whole: angle comparison over the whole trial.
         settled: angle comparison for t ≥ t0 + t_settle_s (offset refitted on that window).
+        converged_only: whole-trial comparison with the estimate set to NaN where the pipeline does not
+            report convergence (its NaN count is how much output that hides).
         t_settle_s: start of the settled window, s after the first reference row.
         t: (N,) s, estimate times.
         axis_err1_deg, axis_err2_deg: (N,) deg, sign-free error of j1 / j2 against the reference axis.
@@ -76,6 +78,7 @@ class ValidationReport:
     truth: GroundTruth
     whole: AngleComparison
     settled: AngleComparison
+    converged_only: AngleComparison
     t_settle_s: float
     t: FloatArray
     axis_err1_deg: FloatArray
@@ -103,6 +106,7 @@ class ValidationReport:
             f"  reference glitch rows dropped: {glitches if glitches else 'none'}",
             f"  angle, whole trial: {self.whole.describe()}",
             f"  angle, t ≥ {self.t_settle_s:g} s:  {self.settled.describe()}",
+            f"  angle, converged: {self.converged_only.describe()}",
             f"  axis error < 5° from {s(self.axis_settle_5_s)}, < 2° from {s(self.axis_settle_2_s)}; "
             f"median after {self.t_settle_s:g} s {self.axis_err_settled_deg:.2f}°",
             f"  axis variability (std of j1 coords, converged, t ≥ {self.t_settle_s:g} s): "
@@ -175,6 +179,13 @@ def validate(
     settled = compare_angles(
         result.t, result.angle_deg, reference.t, truth.angle_deg, max_lag_samples=max_lag_samples, t_min=t_min
     )
+    converged_only = compare_angles(
+        result.t,
+        np.where(result.converged, result.angle_deg, np.nan),
+        reference.t,
+        truth.angle_deg,
+        max_lag_samples=max_lag_samples,
+    )
     err1 = axis_error_deg(result.j1, truth.j1)
     err2 = axis_error_deg(result.j2, truth.j2)
     worst = np.fmax(err1, err2)
@@ -225,6 +236,7 @@ def validate(
         truth=truth,
         whole=whole,
         settled=settled,
+        converged_only=converged_only,
         t_settle_s=t_settle_s,
         t=result.t,
         axis_err1_deg=err1,
