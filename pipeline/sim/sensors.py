@@ -1,0 +1,285 @@
+"""Sensor physics of the simulator: mounting, soft tissue, gyroscope/accelerometer/magnetometer, noise.
+
+For each output time t the true orientations R(t) = R_earth_sensor and positions p(t) are evaluated at t
+and t ± h (h = ``DIFF_STEP_S``): gyroscope ω = log(R(t−h)ᵀ R(t+h)) / 2h (body rate, sensor frame, error
+O(h²)); accelerometer R(t)ᵀ (p̈ − g), g = (0, 0, −9.81) m/s², p̈ the central second difference (so lever-arm
+centripetal and tangential terms are included); magnetometer R(t)ᵀ m_earth (+ disturbance).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pipeline.recording import Recording
+from pipeline.sim.exercises import Body, Motion, SegmentPoses
+from pipeline.sim.params import SimParams
+from pipeline.sim.profiles import SineSum, smootherstep, window
+from pipeline.sim.rotations import exp_so3, log_so3, matrices_to_quats, random_rotation, rot_x, rot_y, rot_z
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+GRAVITY_M_S2 = 9.81
+#: Step of the central differences (s): truncation error O(h²) ~1e-5 of the signal, rounding ~1e-7 m/s².
+DIFF_STEP_S = 2e-4
+#: Duration (s) of a sensor slip (re-mounting), a smooth transition between the two mountings.
+SLIP_DURATION_S = 0.3
+_DEG = np.pi / 180.0
+_Y = np.array([0.0, 1.0, 0.0])
+
+
+@dataclass(frozen=True, slots=True)
+class Truth:
+    """Ground truth, one row per recording row.
+
+    Attributes:
+        t: (N,) s.
+        angle_deg: (N,) knee flexion, deg, 0 = straight, positive flexed.
+        j1, j2: (N, 3) unit flexion axis in sensor-1 / sensor-2 coordinates (R1 j1 = R2 j2 in earth for
+            an ideal hinge); j2 changes at a slip.
+        q1, q2: (N, 4) true q_earth_sensor, wxyz, sign-continuous.
+        moving: (N,) True where either sensor rotates faster than 0.05 rad/s or accelerates more
+            than 0.1 m/s² (noise-free).
+        p1, p2: (N, 3) sensor positions, m, earth frame.
+        mag_disturbed: (N, 2) True where sensor 1 / sensor 2 sees a disturbed magnetic field.
+    """
+
+    t: FloatArray
+    angle_deg: FloatArray
+    j1: FloatArray
+    j2: FloatArray
+    q1: FloatArray
+    q2: FloatArray
+    moving: BoolArray
+    p1: FloatArray
+    p2: FloatArray
+    mag_disturbed: BoolArray
+
+
+@dataclass(frozen=True, slots=True)
+class Disturbance:
+    sensor: int  # 0 or 1
+    start: float
+    stop: float
+    yaw: float  # rad
+    local: FloatArray  # (3,) µT, earth frame
+
+    def weight(self, t: FloatArray) -> FloatArray:
+        return window(t, self.start, 1.0, self.stop, 1.0)
+
+
+@dataclass(frozen=True, slots=True)
+class World:
+    """Everything fixed for one simulated person and sensor set (global time, s)."""
+
+    body: Body
+    A1: FloatArray  # (3, 3) R_thigh_sensor1
+    A2: FloatArray  # (3, 3) R_shank_sensor2 before a slip
+    A2_slip: FloatArray | None  # after the slip
+    slip_at_s: float | None
+    r1: FloatArray  # (3,) m, sensor 1 in thigh frame relative to the knee
+    r2: FloatArray
+    bias1: FloatArray  # (3,) rad/s
+    bias2: FloatArray
+    wobble: tuple[tuple[SineSum, ...], ...] | None  # per sensor: 3 rotation (rad) + 3 translation (m)
+    m_earth: FloatArray  # (3,) µT
+
+    def mount2(self, t: FloatArray) -> FloatArray:
+        """R_shank_sensor2 at global times t, (M, 3, 3)."""
+        if self.A2_slip is None or self.slip_at_s is None:
+            return np.broadcast_to(self.A2, (*t.shape, 3, 3))
+        s = smootherstep((t - self.slip_at_s) / SLIP_DURATION_S)
+        return self.A2 @ exp_so3(s[:, None] * log_so3(self.A2.T @ self.A2_slip))
+
+
+def make_world(params: SimParams, rng_mount: np.random.Generator, rng_slip: np.random.Generator) -> World:
+    thigh, shank = rng_mount.uniform(0.40, 0.50), rng_mount.uniform(0.38, 0.46)
+    sign = rng_mount.choice([-1.0, 1.0], size=2)
+    c_ab, c_rot = params.off_axis_deg * _DEG * rng_mount.uniform(0.5, 1.0, 2) * sign
+
+    def knee(theta: FloatArray) -> FloatArray:
+        k = theta / (np.pi / 2)
+        R = rot_y(theta)
+        if c_ab != 0.0 or c_rot != 0.0:
+            R = R @ rot_x(c_ab * k) @ rot_z(c_rot * k)
+        return R
+
+    if params.mounting == "random":
+        A1, A2 = random_rotation(rng_mount), random_rotation(rng_mount)
+    else:
+        A1, A2 = np.eye(3), np.eye(3)
+    a1, a2 = rng_mount.uniform(0.0, 2 * np.pi, 2)
+    rho = params.lateral_offset_m
+    d1, d2 = params.sensor_distance_m
+    r1 = np.array([rho * np.cos(a1), rho * np.sin(a1), d1])
+    r2 = np.array([rho * np.cos(a2), rho * np.sin(a2), -d2])
+    bias1, bias2 = rng_mount.normal(0.0, params.gyro_bias_rad_s, (2, 3))
+    wobble = None
+    if params.soft_tissue:
+        wobble = tuple(
+            tuple(
+                [SineSum.random(rng_mount, n=4, f_lo=5.0, f_hi=15.0, peak=rot) for _ in range(3)]
+                + [SineSum.random(rng_mount, n=4, f_lo=5.0, f_hi=15.0, peak=tr) for _ in range(3)]
+            )
+            for rot, tr in zip(
+                rng_mount.uniform(1.0, 3.0, 2) * _DEG, rng_mount.uniform(0.5e-3, 1.5e-3, 2), strict=True
+            )
+        )
+    A2_slip = random_rotation(rng_slip) if params.slip_at_s is not None else None
+    return World(
+        body=Body(thigh_m=thigh, shank_m=shank, knee=knee),
+        A1=A1,
+        A2=A2,
+        A2_slip=A2_slip,
+        slip_at_s=params.slip_at_s,
+        r1=r1,
+        r2=r2,
+        bias1=bias1,
+        bias2=bias2,
+        wobble=wobble,
+        m_earth=params.field_ut * field_direction(params),
+    )
+
+
+def field_direction(params: SimParams) -> FloatArray:
+    """Unit Earth-field direction (earth frame, north = +y, pointing down by the dip), (3,)."""
+    dip = params.field_dip_deg * _DEG
+    return np.array([0.0, np.cos(dip), -np.sin(dip)])
+
+
+def make_disturbance(params: SimParams, motion: Motion, rng: np.random.Generator) -> Disturbance | None:
+    if not (params.mag_disturbance and params.magnetometer):
+        return None
+    active = motion.duration_s - params.stand_still_s
+    length = max(3.0, 0.25 * active)
+    start = params.stand_still_s + rng.uniform(0.1, 0.9) * max(active - length, 0.0)
+    # local field: ±5-10 µT along the Earth field (norm) and ±5-10 µT across it in its vertical plane (dip)
+    m_hat = field_direction(params)
+    across = np.cross(np.cross(m_hat, np.array([0.0, 0.0, 1.0])), m_hat)
+    along_ut, across_ut = rng.choice([-1.0, 1.0], 2) * rng.uniform(5.0, 10.0, 2)
+    local = along_ut * m_hat + across_ut * across / np.linalg.norm(across)
+    return Disturbance(
+        sensor=int(rng.integers(0, 2)),
+        start=start,
+        stop=start + length,
+        yaw=float(rng.choice([-1.0, 1.0]) * rng.uniform(30.0, 60.0) * _DEG),
+        local=local,
+    )
+
+
+def sensor_poses(
+    world: World, motion: Motion, t_global: FloatArray, t_start: float
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, SegmentPoses, FloatArray]:
+    """R_earth_sensor (M, 3, 3) and positions (M, 3) m of both sensors, segment poses, mount of sensor 2."""
+    seg = motion.poses(t_global - t_start)
+    A2 = world.mount2(t_global)
+    R1 = seg.R_thigh @ world.A1
+    R2 = seg.R_shank @ A2
+    off1 = np.broadcast_to(world.r1, (t_global.shape[0], 3))
+    off2 = np.broadcast_to(world.r2, (t_global.shape[0], 3))
+    if world.wobble is not None:
+        (w1, w2), act = world.wobble, seg.activity[:, None]
+        rv1 = act * np.stack([s(t_global) for s in w1[:3]], -1)
+        rv2 = act * np.stack([s(t_global) for s in w2[:3]], -1)
+        R1 = R1 @ exp_so3(rv1)
+        R2 = R2 @ exp_so3(rv2)
+        off1 = off1 + act * np.stack([s(t_global) for s in w1[3:]], -1)
+        off2 = off2 + act * np.stack([s(t_global) for s in w2[3:]], -1)
+    p1 = seg.p_knee + np.einsum("mij,mj->mi", seg.R_thigh, off1)
+    p2 = seg.p_knee + np.einsum("mij,mj->mi", seg.R_shank, off2)
+    return R1, R2, p1, p2, seg, A2
+
+
+def measure(
+    world: World,
+    motion: Motion,
+    t: FloatArray,
+    t_start: float,
+    disturbance: Disturbance | None,
+) -> tuple[dict[str, FloatArray], Truth]:
+    """Noise-free sensor signals and the truth at global times t (N,), of a motion starting at t_start."""
+    n = t.shape[0]
+    h = DIFF_STEP_S
+    R1, R2, p1, p2, seg, A2 = sensor_poses(world, motion, np.concatenate((t - h, t, t + h)), t_start)
+    signals: dict[str, FloatArray] = {}
+    truth_q: list[FloatArray] = []
+    moving = np.zeros(n, dtype=bool)
+    mag_disturbed = np.zeros((n, 2), dtype=bool)
+    for k, (R, p) in enumerate(((R1, p1), (R2, p2))):
+        Rm, R0, Rp = R[:n], R[n : 2 * n], R[2 * n :]
+        gyr = log_so3(np.swapaxes(Rm, -1, -2) @ Rp) / (2.0 * h)
+        p_dd = (p[2 * n :] - 2.0 * p[n : 2 * n] + p[:n]) / (h * h)
+        R0T = np.swapaxes(R0, -1, -2)
+        acc = np.einsum("mij,mj->mi", R0T, p_dd + np.array([0.0, 0.0, GRAVITY_M_S2]))
+        m_earth = np.broadcast_to(world.m_earth, (n, 3))
+        if disturbance is not None and disturbance.sensor == k:
+            wgt = disturbance.weight(t - t_start)
+            m_earth = np.einsum("mij,j->mi", rot_z(wgt * disturbance.yaw), world.m_earth)
+            m_earth = m_earth + wgt[:, None] * disturbance.local
+            mag_disturbed[:, k] = wgt > 0.0
+        signals[f"gyr{k + 1}"] = gyr
+        signals[f"acc{k + 1}"] = acc
+        signals[f"mag{k + 1}"] = np.einsum("mij,mj->mi", R0T, m_earth)
+        truth_q.append(matrices_to_quats(R0))
+        moving |= (np.linalg.norm(gyr, axis=1) > 0.05) | (np.linalg.norm(p_dd, axis=1) > 0.1)
+    j2 = np.einsum("mji,j->mi", A2[n : 2 * n], _Y)
+    truth = Truth(
+        t=t.copy(),
+        angle_deg=np.rad2deg(seg.theta[n : 2 * n]),
+        j1=np.broadcast_to(world.A1.T @ _Y, (n, 3)).copy(),
+        j2=j2,
+        q1=truth_q[0],
+        q2=truth_q[1],
+        moving=moving,
+        p1=p1[n : 2 * n].copy(),
+        p2=p2[n : 2 * n].copy(),
+        mag_disturbed=mag_disturbed,
+    )
+    return signals, truth
+
+
+def sample_times(params: SimParams, k0: int, n: int, rng: np.random.Generator) -> FloatArray:
+    k = np.arange(k0, k0 + n, dtype=np.float64)
+    if params.irregular_dt:
+        k = k + rng.uniform(-0.3, 0.3, n)
+    return k / params.rate_hz
+
+
+def mag_rows(params: SimParams, t: FloatArray, t_prev: float | None) -> BoolArray:
+    """Rows carrying a new magnetometer sample (all rows when mag_rate_hz is None)."""
+    if params.mag_rate_hz is None:
+        return np.ones(t.shape[0], dtype=bool)
+    tick = np.floor(t * params.mag_rate_hz + 1e-9)
+    prev = np.concatenate(
+        ([-np.inf if t_prev is None else np.floor(t_prev * params.mag_rate_hz + 1e-9)], tick[:-1])
+    )
+    return np.asarray(tick > prev, dtype=bool)
+
+
+def add_noise(
+    params: SimParams,
+    world: World,
+    signals: dict[str, FloatArray],
+    mag_rows: BoolArray,
+    rng: np.random.Generator,
+) -> Recording:
+    n = mag_rows.shape[0]
+
+    def noisy(x: FloatArray, std: float, bias: FloatArray | None = None) -> FloatArray:
+        out = x + rng.normal(0.0, 1.0, (n, 3)) * std
+        return out + bias if bias is not None else out
+
+    gyr1 = noisy(signals["gyr1"], params.gyro_noise_rad_s, world.bias1)
+    acc1 = noisy(signals["acc1"], params.acc_noise)
+    gyr2 = noisy(signals["gyr2"], params.gyro_noise_rad_s, world.bias2)
+    acc2 = noisy(signals["acc2"], params.acc_noise)
+    mag1 = mag2 = None
+    if params.magnetometer:
+        mag1 = noisy(signals["mag1"], params.mag_noise)
+        mag2 = noisy(signals["mag2"], params.mag_noise)
+        mag1[~mag_rows] = np.nan
+        mag2[~mag_rows] = np.nan
+    return Recording(t=signals["t"], gyr1=gyr1, acc1=acc1, gyr2=gyr2, acc2=acc2, mag1=mag1, mag2=mag2)
