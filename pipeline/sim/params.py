@@ -74,8 +74,8 @@ class SimParams:
             raise bad("rate_hz", "must be a positive number")
         if self.mag_rate_hz is not None and not 0 < self.mag_rate_hz <= self.rate_hz:
             raise bad("mag_rate_hz", "must be in (0, rate_hz] or None")
-        if self.duration_s is not None and not self.duration_s >= self.stand_still_s + 5.0:
-            raise bad("duration_s", "must be at least stand_still_s + 5 s")
+        if self.duration_s is not None and not (0 < self.duration_s < np.inf):
+            raise bad("duration_s", "must be a positive number of seconds or None")
         if not self.stand_still_s >= 0:
             raise bad("stand_still_s", "must be >= 0")
         if len(self.sensor_distance_m) != 2 or not all(d > 0 for d in self.sensor_distance_m):

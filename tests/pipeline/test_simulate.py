@@ -348,12 +348,22 @@ def test_truth_csv_round_trip(tmp_path: Any) -> None:
     np.testing.assert_array_equal(table, expected)
 
 
+def test_short_recordings_are_allowed() -> None:
+    # shorter than the stand-still: a still recording (the app tests use a few seconds)
+    s = sim(22, exercise="squats", duration_s=1.0)
+    assert len(s.recording) == 101 and not s.truth.moving.any()
+    validate(s.recording)
+    s = sim(22, exercise="walking", duration_s=4.0)
+    assert len(s.recording) == 401
+    validate(s.recording)
+
+
 @pytest.mark.parametrize(
     ("field", "value"),
     [
         ("rate_hz", 0.0),
         ("mag_rate_hz", 500.0),
-        ("duration_s", 3.0),
+        ("duration_s", -3.0),
         ("exercise", "running"),
         ("acc_noise", -1.0),
         ("slip_at_s", -2.0),
