@@ -32,14 +32,15 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from pipeline import PipelineParams, process  # noqa: E402
-from pipeline.recording import read_csv  # noqa: E402
-from pipeline.simulate import Exercise, SimParams, simulate  # noqa: E402
-from pipeline.validation import (  # noqa: E402
+from pipeline import PipelineParams, process
+from pipeline.recording import read_csv
+from pipeline.simulate import Exercise, SimParams, simulate
+from pipeline.validation import (
     AngleComparison,
     axis_error_deg,
     compare_angles,
     load_reference,
+    reference_axis,
     rmse_table,
     settling_time,
     validate,
@@ -106,6 +107,8 @@ class TrialRow:
     whole: float
     settled: float
     settled_raw: float
+    conv_only: float
+    conv_hidden_pct: float
     sign: int
     lag: int
     nan_pct: float
@@ -139,6 +142,8 @@ def run_dfjimu(params: PipelineParams, seeds: Sequence[int], log: Callable[[str]
                 whole=rep.whole.rmse_deg,
                 settled=rep.settled.rmse_deg,
                 settled_raw=rep.settled.rmse_no_offset_deg,
+                conv_only=rep.converged_only.rmse_deg,
+                conv_hidden_pct=100.0 * rep.converged_only.nan_fraction,
                 sign=rep.whole.sign,
                 lag=rep.whole.lag_samples,
                 nan_pct=100.0 * rep.whole.nan_fraction,
@@ -164,21 +169,23 @@ def run_dfjimu(params: PipelineParams, seeds: Sequence[int], log: Callable[[str]
         "zero, which is only roughly the same pose). Reference glitch rows are detected by the README's",
         f"rule and dropped ({glitch_note or 'none found'}). Axis columns: time from the start until the",
         "worse of the j1/j2 errors against the optical reference axis (thesis §3.2.1) stays below 5° / 2°",
-        "to the end of the trial; `axis t≥10` is the median of that error after 10 s.",
+        "to the end of the trial; `axis t≥10` is the median of that error after 10 s. `converged only`:",
+        "whole trial with the output hidden where the pipeline does not flag convergence (share hidden).",
         "",
     ]
     first = [r for r in rows if r.seed == seeds[0]]
     head = (
         "| trial | rows | **whole RMSE** | reference (VQF+HC) | reference (AQUA) | t ≥ 10 s | raw t ≥ 10 s "
-        "| sign | lag | NaN | axis < 5° | axis < 2° | axis t≥10 | converged |"
+        "| converged only (hidden) | sign | lag | NaN | axis < 5° | axis < 2° | axis t≥10 |"
     )
     out += [head, "|" + "---|" * 14]
     for r in first:
         out.append(
             f"| data_1D_0{r.trial} | {r.rows} | **{fmt(r.whole)}** | {REFERENCE_VQF_HC[r.trial]:.2f} "
-            f"| {REFERENCE_AQUA[r.trial]:.2f} | {fmt(r.settled)} | {fmt(r.settled_raw)} | {r.sign:+d} "
-            f"| {r.lag:+d} | {r.nan_pct:.1f}% | {fmt_s(r.axis5)} | {fmt_s(r.axis2)} | {fmt(r.axis_settled)}° "
-            f"| {r.converged_pct:.0f}% |"
+            f"| {REFERENCE_AQUA[r.trial]:.2f} | {fmt(r.settled)} | {fmt(r.settled_raw)} "
+            f"| {fmt(r.conv_only)} ({r.conv_hidden_pct:.0f}%) | {r.sign:+d} "
+            f"| {r.lag:+d} | {r.nan_pct:.1f}% | {fmt_s(r.axis5)} | {fmt_s(r.axis2)} "
+            f"| {fmt(r.axis_settled)}° |"
         )
 
     def med(xs: list[float]) -> float:
@@ -188,8 +195,9 @@ def run_dfjimu(params: PipelineParams, seeds: Sequence[int], log: Callable[[str]
     out.append(
         f"| **median** | | **{fmt(med([r.whole for r in first]))}** | {REFERENCE_MEDIAN_VQF_HC:.2f} "
         f"| {np.median(list(REFERENCE_AQUA.values())):.2f} | {fmt(med([r.settled for r in first]))} "
-        f"| {fmt(med([r.settled_raw for r in first]))} | | | | {fmt_s(med([r.axis5 for r in first]))} "
-        f"| {fmt_s(med([r.axis2 for r in first]))} | {fmt(med([r.axis_settled for r in first]))}° | |"
+        f"| {fmt(med([r.settled_raw for r in first]))} | {fmt(med([r.conv_only for r in first]))} "
+        f"| | | | {fmt_s(med([r.axis5 for r in first]))} "
+        f"| {fmt_s(med([r.axis2 for r in first]))} | {fmt(med([r.axis_settled for r in first]))}° |"
     )
     out.append("")
     if len(seeds) > 1:
@@ -238,6 +246,7 @@ class SimRow:
     nan_pct: float
     axis_at_10: float
     axis_settled: float
+    axis_settled_ref: float
     seconds: float
     # slip cases only (NaN otherwise)
     pre_slip: float = math.nan
@@ -294,6 +303,13 @@ def run_one(case: SimCase, seed: int, params: PipelineParams) -> SimRow:
     whole = compare_angles(result.t, result.angle_deg, truth.t, truth.angle_deg)
     late = compare_angles(result.t, result.angle_deg, truth.t, truth.angle_deg, t_min=truth.t[0] + SETTLE_S)
     err = np.fmax(axis_error_deg(result.j1, truth.j1), axis_error_deg(result.j2, truth.j2))
+    # the thesis §3.2.1 axis from the true orientations: what an optical reference would call the axis
+    # (it differs from the nominal flexion axis when off-axis motion is coupled to flexion)
+    if case.overrides.get("slip_at_s") is None:
+        r1, r2 = reference_axis(truth.q1, truth.q2, rec.rate_hz)
+        err_ref = np.fmax(axis_error_deg(result.j1, r1), axis_error_deg(result.j2, r2))
+    else:
+        err_ref = np.full_like(err, np.nan)
     moving = np.flatnonzero(truth.moving)
     t_motion = float(truth.t[moving[0]]) if moving.size else float(truth.t[0])
     k10 = int(np.searchsorted(result.t, t_motion + SETTLE_S))
@@ -307,6 +323,7 @@ def run_one(case: SimCase, seed: int, params: PipelineParams) -> SimRow:
         nan_pct=100.0 * whole.nan_fraction,
         axis_at_10=float(err[min(k10, err.size - 1)]),
         axis_settled=float(np.nanmedian(err[result.t >= truth.t[0] + SETTLE_S])),
+        axis_settled_ref=float(np.nanmedian(err_ref[result.t >= truth.t[0] + SETTLE_S])),
         seconds=secs,
     )
     t_slip = case.overrides.get("slip_at_s")
@@ -316,7 +333,7 @@ def run_one(case: SimCase, seed: int, params: PipelineParams) -> SimRow:
         post = window_comparison(result, truth, t_slip + SETTLE_S, end)
         row.pre_slip = pre.rmse_deg
         row.post_slip = post.rmse_deg
-        row.offset_jump = (post.offset_deg - pre.offset_deg + 180.0) % 360.0 - 180.0
+        row.offset_jump = abs((post.offset_deg - pre.offset_deg + 180.0) % 360.0 - 180.0)
         row.reconverge = settling_time(result.t, err, 3.0, t_start=t_slip)
     return row
 
@@ -363,11 +380,13 @@ def sim_tables(rows: list[SimRow], seeds: Sequence[int]) -> list[str]:
         "offset and sign (lag ±3 samples); `raw` = no offset removed (the simulator's zero is the standing",
         "pose the pipeline zeroes on); axis error = worse of j1/j2 against the true axis, at 10 s after the",
         "true motion starts, and its median over t ≥ 10 s. Soft tissue = 5-15 Hz wobble of each sensor",
-        "(1-3°, 0.5-1.5 mm); off-axis = 4° ab/adduction + rotation coupled to flexion.",
+        "(1-3°, 0.5-1.5 mm); off-axis = 4° ab/adduction + rotation coupled to flexion. `vs §3.2.1 axis`:",
+        "the same median against the thesis's reference axis computed from the true orientations (what an",
+        "optical reference would report; it differs from the nominal axis under off-axis coupling).",
         "",
         "| exercise | sensors | condition | **t ≥ 10 s RMSE** | whole RMSE | raw t ≥ 10 s | axis @10 s "
-        "| axis median t ≥ 10 s | target | met |",
-        "|" + "---|" * 10,
+        "| axis median t ≥ 10 s | (vs §3.2.1 axis) | target | met |",
+        "|" + "---|" * 11,
     ]
     for c in grid:
         rs = [r for r in rows if r.case == c]
@@ -379,6 +398,7 @@ def sim_tables(rows: list[SimRow], seeds: Sequence[int]) -> list[str]:
             f"| {c.exercise} | {c.sensors} | {c.condition} | **{cell([r.settled for r in rs])}** "
             f"| {cell([r.whole for r in rs])} | {cell([r.settled_raw for r in rs])} "
             f"| {cell([r.axis_at_10 for r in rs])} | {cell([r.axis_settled for r in rs])} "
+            f"| {cell([r.axis_settled_ref for r in rs])} "
             f"| {desc} | {'yes' if met else '**no**'} |"
         )
     out.append("")
