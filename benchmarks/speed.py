@@ -21,8 +21,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from pipeline import PipelineParams, process  # noqa: E402
-from pipeline.simulate import SimParams, simulate  # noqa: E402
+from pipeline import PipelineParams, process
+from pipeline.simulate import SimParams, simulate
 
 
 def cpu_model() -> str:
