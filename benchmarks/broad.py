@@ -33,8 +33,8 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from pipeline.orientation import DEFAULT_FILTER, make_orientation_filter  # noqa: E402
-from pipeline.orientation.metrics import OrientationErrors, orientation_errors  # noqa: E402
+from pipeline.orientation import DEFAULT_FILTER, make_orientation_filter
+from pipeline.orientation.metrics import OrientationErrors, orientation_errors
 
 #: BROAD README "Reference results to beat", total error deg, 9D, heading offset removed.
 REFERENCE_VQF_9D = {
@@ -197,9 +197,7 @@ def report(trials: list[Trial], command: str) -> str:
     )
     incl9 = {v: np.mean([e.inclination_deg for e in res[v]]) for v in (a9, v9)}
     online = {name: online_us_per_sample(trials[0], name) for name in ("aqua", "vqf")}
-    speed = [
-        "| filter | batch µs/sample (median over trials) | batch µs/sample (max) | online `update` µs/sample |"
-    ]
+    speed = ["| filter | batch µs/sample (median over trials) | batch µs/sample (max) | online µs/sample |"]
     speed.append("|---|---|---|---|")
     for v in VARIANTS:
         label = f"{v[0].upper()} {'9D' if v[1] else '6D'}"
@@ -212,8 +210,8 @@ def report(trials: list[Trial], command: str) -> str:
         f"- date: {dt.datetime.now().isoformat(timespec='seconds')}, git commit `{git_commit()}`",
         f"- machine: {machine()}; Python {platform.python_version()}",
         f"- data: {len(trials)} BROAD trials (285.714 Hz), CC-BY-4.0, doi:10.3390/data6070072",
-        "- metric: RMSE (deg) of the total rotation angle of q_est ⊗ q_ref* over `valid` samples, after removing"
-        " one constant heading offset per trial (circular mean); 'incl.' = inclination-only RMSE",
+        "- metric: RMSE (deg) of the total rotation angle of q_est ⊗ q_ref* over `valid` samples, after"
+        " removing one constant heading offset per trial (circular mean); 'incl.' = inclination-only RMSE",
         "- filters: default parameters (`AquaParams()`, `VqfParams()` = vqf defaults), batch mode, each"
         " filter initialised from the first sample of the trial",
         "",

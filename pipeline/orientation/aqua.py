@@ -102,7 +102,7 @@ class AquaParams:
     bias_tau: float = 1.0
     bias_max_deg: float = 2.0
     bias_ki: float = 0.0
-    acc_lp_tau: float = 3.0
+    acc_lp_tau: float = 2.0
 
     def __post_init__(self) -> None:
         for name in ("alpha", "beta"):

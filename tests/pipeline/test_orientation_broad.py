@@ -14,10 +14,10 @@ from pipeline.orientation.metrics import orientation_errors
 REPO = Path(__file__).resolve().parents[2]
 EXCERPT = REPO / "tests" / "data" / "broad" / "07_undisturbed_fast_rotation_B_16s-46s_every2nd.csv.gz"
 
-#: measured on the excerpt at commit time (AQUA 9D 1.03, 6D 0.97 / 0.89 incl.; VQF 9D 1.00, 6D 0.91 / 0.82);
+#: measured on the excerpt at commit time (AQUA 9D 0.97, 6D 0.91 / 0.82 incl.; VQF 9D 1.00, 6D 0.91 / 0.82);
 #: the bounds leave ~25 % room for harmless numerical changes and catch real regressions
-BOUNDS_TOTAL_9D = {"aqua": 1.3, "vqf": 1.25}
-BOUNDS_INCL_6D = {"aqua": 1.1, "vqf": 1.05}
+BOUNDS_TOTAL_9D = {"aqua": 1.25, "vqf": 1.25}
+BOUNDS_INCL_6D = {"aqua": 1.05, "vqf": 1.05}
 
 
 def load(path: Path) -> dict[str, np.ndarray]:
@@ -86,6 +86,6 @@ def test_full_broad_9d_means() -> None:
             q = f.update_batch(d["gyr"], d["acc"], d["mag"], d["dt"])
             errs.append(orientation_errors(q, d["q"], d["valid"]).total_deg)
         means[name] = float(np.mean(errs))
-    # measured: AQUA 1.24, VQF 1.40 (the vqf package reproduces the README's VQF column)
+    # measured: AQUA 1.25, VQF 1.40 (the vqf package reproduces the README's VQF column)
     assert abs(means["vqf"] - 1.40) < 0.05, means
     assert means["aqua"] < 1.5, means
