@@ -12,9 +12,16 @@ Each sample (``dt`` = h s):
    and pitch, Valenti eq. 35) scaled with gain β, applied only when a magnetometer sample arrives and the
    field norm and dip agree with a slowly learned reference (magnetic disturbance rejection).
 
-Extensions (all documented in ``AquaParams``): gyroscope bias estimation at rest (as in Valenti's own ROS
+Extensions (all documented in ``AquaParams``): the accelerometer is low-passed in the estimated earth frame
+before the tilt correction (``acc_lp_tau``; the thesis low-passes acc and mag, this does it where linear
+accelerations average out, as VQF does), gyroscope bias estimation at rest (as in Valenti's own ROS
 ``imu_complementary_filter``), an optional integral bias term driven by the corrections, and a rule that
 accepts a new, stable magnetic field as the reference after ``mag_new_time`` s.
+
+Defaults were chosen on BROAD (8 trials) and the dfjimu hinge recordings together, on a small grid
+(see ``benchmarks/results/broad.md``): α = 0.01 (≈ 1 s), β = 0.0005 (≈ 20 s), ``acc_lp_tau`` = 2 s; the
+adaptive gain is implemented but off by default because with the earth-frame low-pass it made BROAD worse
+(9D mean 1.33° vs 1.26° at α = 0.01, β = 0.0003, ``acc_lp_tau`` = 3 s).
 
 Rates: α and β are defined per sample at ``ref_rate_hz`` (100 Hz) and converted for every step to
 1 − (1 − α)^(h · ref_rate_hz), so the time constant (about 1 / (α · ref_rate_hz) s) does not depend on the
