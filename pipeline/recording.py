@@ -274,8 +274,8 @@ def _split_lines(body: str) -> list[str]:
     return lines
 
 
-def _cell(lines: list[str], k: int, c: int) -> str:
-    cells = lines[k].split(",")
+def _cell(line: Callable[[int], str], k: int, c: int) -> str:
+    cells = line(k).split(",")
     return cells[c].strip() if c < len(cells) else ""
 
 
@@ -284,13 +284,54 @@ class _Block:
     recording: Recording
     extra: dict[str, FloatArray]
     row_numbers: NDArray[np.int64]
-    lines: list[str]
+    line: Callable[[int], str]  # data line k of the block (for error messages)
+
+
+def _nan_for_empty(text: str) -> str:
+    """Empty cells become "nan" (the checks say "empty cell" where NaN is not allowed)."""
+    text = (
+        text.replace(",,", ",nan,").replace(",,", ",nan,").replace("\n,", "\nnan,").replace(",\n", ",nan\n")
+    )
+    if text.startswith(","):
+        text = "nan" + text
+    return text + "nan" if text.endswith(",") else text
 
 
 def _parse_block(
+    body: str, first_row: int, layout: _Layout, *, gyr_unit: GyrUnit, parse_extra: bool
+) -> _Block:
+    """Parse data text (file rows ``first_row, first_row + 1, ...``) into arrays; checks cell syntax only."""
+    if "\r" in body:
+        body = body.replace("\r\n", "\n").replace("\r", "\n")
+    text = body.rstrip("\n")
+    n_all = layout.n_columns
+    # Fast path for well-formed text: one loadtxt call, no per-line Python work.
+    if text and not layout.extra and not text.startswith("\n") and "\n\n" not in text and '"' not in text:
+        n_lines = text.count("\n") + 1
+        if text.count(",") == n_lines * (n_all - 1):
+            try:
+                data = np.loadtxt(
+                    io.StringIO(_nan_for_empty(text)), delimiter=",", dtype=np.float64, ndmin=2, comments=None
+                )
+            except ValueError:
+                data = None
+            if data is not None and data.shape == (n_lines, n_all):
+                split: list[list[str]] = []
+
+                def line(k: int) -> str:
+                    if not split:
+                        split.append(text.split("\n"))
+                    return split[0][k]
+
+                numbers = np.arange(first_row, first_row + n_lines, dtype=np.int64)
+                return _block_from(data, numbers, line, layout, gyr_unit=gyr_unit, n_parse=n_all)
+    return _parse_lines(_split_lines(body), first_row, layout, gyr_unit=gyr_unit, parse_extra=parse_extra)
+
+
+def _parse_lines(
     lines: list[str], first_row: int, layout: _Layout, *, gyr_unit: GyrUnit, parse_extra: bool
 ) -> _Block:
-    """Parse data lines (file rows ``first_row, first_row + 1, ...``) into arrays; checks cell syntax only."""
+    """Line-by-line parse with row-exact diagnostics (blank lines, quotes, ragged rows, bad cells)."""
     numbers = np.arange(first_row, first_row + len(lines), dtype=np.int64)
     if "" in lines or any(line.isspace() for line in lines if line[:1].isspace()):
         keep = np.array([bool(line.strip()) for line in lines], dtype=bool)
@@ -310,20 +351,29 @@ def _parse_block(
     n_parse = n_all if parse_extra else len(layout.core)
     data = np.empty((0, n_parse), dtype=np.float64)
     if lines:
-        text = "\n" + "\n".join(lines) + "\n"
-        # Empty cells become NaN (the checks below say "empty cell" where NaN is not allowed).
-        text = (
-            text.replace(",,", ",nan,")
-            .replace(",,", ",nan,")
-            .replace("\n,", "\nnan,")
-            .replace(",\n", ",nan\n")
-        )
         try:
             data = np.loadtxt(
-                io.StringIO(text), delimiter=",", dtype=np.float64, ndmin=2, usecols=range(n_parse)
+                io.StringIO(_nan_for_empty("\n".join(lines))),
+                delimiter=",",
+                dtype=np.float64,
+                ndmin=2,
+                usecols=range(n_parse),
+                comments=None,
             )
         except ValueError as err:
             _raise_bad_cell(lines, numbers, layout, n_parse, err)
+    return _block_from(data, numbers, lines.__getitem__, layout, gyr_unit=gyr_unit, n_parse=n_parse)
+
+
+def _block_from(
+    data: FloatArray,
+    numbers: NDArray[np.int64],
+    line: Callable[[int], str],
+    layout: _Layout,
+    *,
+    gyr_unit: GyrUnit,
+    n_parse: int,
+) -> _Block:
     names = layout.core + layout.extra
     if layout.has_mag:
         c_t, c_g1, c_a1, c_m1, c_g2, c_a2, c_m2 = 0, 1, 4, 7, 10, 13, 16
@@ -345,7 +395,7 @@ def _parse_block(
         mag2=cols(c_m2) if layout.has_mag else None,
     )
     extra = {names[c]: np.ascontiguousarray(data[:, c]) for c in range(len(layout.core), n_parse)}
-    return _Block(recording=rec, extra=extra, row_numbers=numbers, lines=lines)
+    return _Block(recording=rec, extra=extra, row_numbers=numbers, line=line)
 
 
 def _raise_bad_cell(
@@ -429,10 +479,10 @@ def _read(
             raise RecordingError("empty file: expected the header " + ",".join(CSV_COLUMNS))
         layout = _parse_header(header, allow_extra=allow_extra)
         body = f.read() if max_rows is None else "".join(itertools.islice(f, max_rows))
-    block = _parse_block(_split_lines(body), 2, layout, gyr_unit=unit, parse_extra=parse_extra)
+    block = _parse_block(body, 2, layout, gyr_unit=unit, parse_extra=parse_extra)
     if len(block.recording) == 0:
         raise RecordingError("no data rows after the header", row=1)
-    _validate(block.recording, block.row_numbers, block.lines, check_units=True, gyr_unit=unit)
+    _validate(block.recording, block.row_numbers, block.line, check_units=True, gyr_unit=unit)
     return block.recording, block.extra
 
 
@@ -467,13 +517,13 @@ def iter_csv_chunks(
             raw = list(itertools.islice(f, chunk_rows))
             if not raw:
                 break
-            lines = _split_lines("".join(raw))
-            block = _parse_block(lines, next_row, layout, gyr_unit=unit, parse_extra=False)
-            next_row += len(lines)
+            body = "".join(raw)
+            block = _parse_block(body, next_row, layout, gyr_unit=unit, parse_extra=False)
+            next_row += len(raw)
             rec = block.recording
             if len(rec) == 0:
                 continue
-            _validate(rec, block.row_numbers, block.lines, check_units=True, gyr_unit=unit)
+            _validate(rec, block.row_numbers, block.line, check_units=True, gyr_unit=unit)
             if last_t is not None and not rec.t[0] > last_t:
                 raise RecordingError(
                     f"t not strictly increasing (previous row has t = {last_t!r} s)",
@@ -532,7 +582,7 @@ def _column_index(name: str, has_mag: bool) -> int:
 def _validate(
     rec: Recording,
     rows: NDArray[np.int64],
-    lines: list[str] | None,
+    line: Callable[[int], str] | None,
     *,
     check_units: bool,
     gyr_unit: GyrUnit,
@@ -553,8 +603,8 @@ def _validate(
     has_mag = rec.has_mag
 
     def raw_value(k: int, name: str, value: float) -> str:
-        if lines is not None:
-            return _cell(lines, k, _column_index(name, has_mag))
+        if line is not None:
+            return _cell(line, k, _column_index(name, has_mag))
         return repr(value)
 
     # Non-finite t/gyr/acc: report the earliest row (then the leftmost column).
