@@ -73,7 +73,7 @@ class PipelineParams:
     """Everything that tunes the pipeline. The top-level fields override the stage params.
 
     Attributes:
-        orientation: "vqf" (default, the better on BROAD) or "aqua".
+        orientation: "vqf" (default: better on the real hinge; AQUA level on BROAD 6D) or "aqua".
         rate_hz: nominal sample rate (Hz) for the orientation filters; None: 100 Hz online and the
             recording's median rate in ``process``.
         n_particles: particles of the axis filter.
