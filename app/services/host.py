@@ -285,8 +285,8 @@ def run_host(commands: QueueLike, results: QueueLike) -> None:
     sessions: dict[int, LiveSession] = {}
     next_tick = time.monotonic()
     running = True
+    out: list[Any] = []  # shared with every LiveSession; handed over (copied) and cleared each tick
     while running:
-        out: list[Any] = []
         # Commands first, waiting at most until the next tick.
         while True:
             timeout = max(0.0, next_tick - time.monotonic())
@@ -309,14 +309,14 @@ def run_host(commands: QueueLike, results: QueueLike) -> None:
                 _fail(live, err, out)
                 del sessions[sid]
         if out:
-            results.put(out)
-    final: list[Any] = []
+            results.put(list(out))
+            out.clear()
     for sid, live in sessions.items():
         try:
-            final.append(("ended", sid, "stopped", live.finish(), None))
+            out.append(("ended", sid, "stopped", live.finish(), None))
         except Exception as err:
-            _fail(live, err, final)
-    results.put(final)
+            _fail(live, err, out)
+    results.put(list(out))
 
 
 def _fail(live: LiveSession, err: BaseException, out: list[Any]) -> None:
