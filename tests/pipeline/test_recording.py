@@ -435,3 +435,19 @@ def test_reads_shared_dfjimu_file() -> None:
     assert not rec.has_mag
     assert len(rec) > 1000 and abs(rec.rate_hz - 50.0) < 0.5
     assert 9.0 < float(np.median(np.linalg.norm(rec.acc1, axis=1))) < 10.5
+
+
+def test_fast_and_line_by_line_parsing_agree() -> None:
+    rec = make_recording(np.random.default_rng(7), 60)
+    text = csv_text(rec)
+    lines = text.splitlines()
+    slow = "\n".join([*lines[:30], "   ", *lines[30:]]) + "\n\n"  # a blank line forces the line-by-line path
+    assert_same(read_csv(io.StringIO(text)), read_csv(io.StringIO(slow)))
+    assert_same(rec, read_csv(io.StringIO(slow)))
+
+
+def test_hash_is_not_a_comment() -> None:
+    cells = REST_6D.split(",")
+    cells[6] = "9.8 # resting"
+    err = error_for(HEADER_6D + "\n" + ",".join(cells) + "\n")
+    assert (err.row, err.column, err.value) == (2, "acc1_z", "9.8 # resting")
