@@ -131,7 +131,6 @@ GYR_MOVING_MEDIAN_MAX_RAD_S = 10.0  # a median of 570 deg/s during motion is not
 ACC_NORM_RANGE_M_S2 = (4.9, 19.6)  # median ‖acc‖ between 0.5 g and 2 g
 
 _AXES = ("x", "y", "z")
-_N_MAG_COLUMNS = 6
 
 
 class RecordingError(ValueError):
