@@ -40,7 +40,9 @@ from pipeline.validation import (
     axis_error_deg,
     compare_angles,
     load_reference,
+    reference_angle,
     reference_axis,
+    relative_rate,
     rmse_table,
     settling_time,
     validate,
@@ -93,7 +95,11 @@ def git_commit() -> str:
         ).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown (not a git checkout)"
-    return head + (" (pipeline/ has uncommitted changes)" if dirty else "")
+    if not dirty:
+        return head
+    changed = [line[3:] for line in dirty.splitlines()]
+    shown = ", ".join(changed[:6]) + (f" and {len(changed) - 6} more" if len(changed) > 6 else "")
+    return f"{head}, plus uncommitted changes in {shown}"
 
 
 # --------------------------------------------------------------------------------------------- dfjimu
@@ -350,7 +356,48 @@ def run_sim(
                 f"sim {case.exercise} {case.sensors} {case.condition} seed {seed}: t≥10 {row.settled:.2f}°, "
                 f"axis@10 {row.axis_at_10:.2f}° ({row.seconds:.1f} s)"
             )
-    return ["## Simulator: truth known exactly", "", *sim_tables(rows, seeds)]
+    return ["## Simulator: truth known exactly", "", *sim_tables(rows, seeds), *sim_truth_check(quick)]
+
+
+def sim_truth_check(quick: bool) -> list[str]:
+    """How far the simulator's truth is from what the validation methods recover from it (seed 0).
+
+    Independent of the pipeline: the thesis reference axis and the twist angle computed from the true
+    orientations, against the true axis and angle; and the gyroscopes' relative rate j2·ω2 − j1·ω1
+    against dθ/dt of the true angle (how much the sensors' rates depart from the hinge).
+    """
+    out = [
+        "### Simulator truth self-check (no pipeline involved; seed 0)",
+        "",
+        "`axis (§3.2.1)`: the thesis reference axis from the true orientations against the true axis (worse",
+        "of j1/j2); `twist angle`: swing-twist angle of the true q1⁻¹q2 about the true j1 against the true",
+        "angle (RMSE after offset); `gyro − dθ/dt`: RMS of the gyroscopes' hinge rate j2·ω2 − j1·ω1 minus",
+        "the true angle rate, next to the RMS true angle rate.",
+        "",
+        "| exercise | condition | axis (§3.2.1) | twist angle | gyro − dθ/dt | RMS dθ/dt |",
+        "|---|---|---|---|---|---|",
+    ]
+    exercises: tuple[Exercise, ...] = ("walking", "squats", "knee_extension", "free")
+    conditions: list[tuple[str, dict[str, Any]]] = [
+        ("ideal", {}),
+        ("off-axis 4°", {"off_axis_deg": 4.0}),
+        ("soft tissue", {"soft_tissue": True}),
+    ]
+    for ex in exercises[:2] if quick else exercises:
+        for label, kw in conditions:
+            sim = simulate(SimParams(exercise=ex, **kw), np.random.default_rng(0))
+            tr, rec = sim.truth, sim.recording
+            r1, r2 = reference_axis(tr.q1, tr.q2, rec.rate_hz)
+            ax = max(axis_error_deg(r1[None], tr.j1[0])[0], axis_error_deg(r2[None], tr.j2[0])[0])
+            tw = compare_angles(tr.t, reference_angle(tr.q1, tr.q2, tr.j1[0]), tr.t, tr.angle_deg).rmse_deg
+            rate = np.degrees(relative_rate(rec.gyr1, rec.gyr2, tr.j1[0], tr.j2[0]))
+            d_true = np.gradient(tr.angle_deg, tr.t)
+            gap = float(np.sqrt(np.mean((rate - d_true) ** 2)))
+            out.append(
+                f"| {ex} | {label} | {ax:.2f}° | {tw:.2f}° | {gap:.1f}°/s | {np.sqrt(np.mean(d_true**2)):.0f}°/s |"
+            )
+    out.append("")
+    return out
 
 
 def mean_worst(vals: Sequence[float]) -> tuple[float, float]:
