@@ -92,7 +92,7 @@ def git_commit() -> str:
             capture_output=True,
             text=True,
             check=True,
-        ).stdout.strip()
+        ).stdout.rstrip()  # not strip(): the first status column may be a space
     except (OSError, subprocess.CalledProcessError):
         return "unknown (not a git checkout)"
     if not dirty:
