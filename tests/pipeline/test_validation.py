@@ -419,7 +419,8 @@ def test_validate_truth_plus_noise_and_report_pngs(tmp_path: Path) -> None:
     assert report.whole.n_nan == 99  # ref rows 0-98 meet NaN estimates at lag 1
     assert report.whole.n_window == 999  # ref row 999 has no estimate row 1000
     assert report.settled.n_nan == 0
-    assert report.converged_only.n_nan == np.count_nonzero(rec.t[1:] <= 3.0)  # hidden rows are counted (lag 1)
+    hidden = np.count_nonzero(rec.t[1:] <= 3.0)  # unconverged rows are counted, not dropped (lag 1)
+    assert report.converged_only.n_nan == hidden
     assert report.converged_only.rmse_deg == pytest.approx(0.3, rel=0.15)
     # 30°·exp(−t/1.5) < 5° from t = 1.5·ln 6 = 2.69 s, < 2° from 1.5·ln 15 = 4.06 s
     assert report.axis_settle_5_s == pytest.approx(1.5 * math.log(6.0), abs=0.03)
