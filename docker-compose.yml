@@ -1,42 +1,27 @@
-# docker compose up            -> KneeTrack on http://127.0.0.1:8000 with the built-in simulator
-# docker compose --profile serial up kneetrack-serial   -> the same, with the sensor bridge on /dev/ttyUSB0
+# `docker compose up` runs KneeTrack with the simulated demo session, no sensor needed.
+# With a serial bridge on /dev/ttyUSB0: docker compose -f docker-compose.yml -f docker-compose.serial.yml up
 services:
   kneetrack:
     build: .
     image: kneetrack:latest
+    restart: unless-stopped
     ports:
       - "127.0.0.1:8000:8000"
     environment:
       KNEE_DEFAULT_SOURCE: simulator
+      KNEE_DATA_DIR: /data
     volumes:
       - kneetrack-data:/data
     healthcheck:
-      test: ["CMD", "python", "-c", "import urllib.request,sys; sys.exit(urllib.request.urlopen('http://127.0.0.1:8000/healthz').status != 200)"]
+      test:
+        - CMD
+        - python
+        - -c
+        - "import urllib.request,sys; sys.exit(urllib.request.urlopen('http://127.0.0.1:8000/healthz', timeout=4).status != 200)"
       interval: 15s
-      timeout: 3s
-      retries: 3
+      timeout: 5s
       start_period: 30s
-    restart: unless-stopped
-
-  kneetrack-serial:
-    profiles: ["serial"]
-    build: .
-    image: kneetrack:latest
-    ports:
-      - "127.0.0.1:8000:8000"
-    environment:
-      KNEE_DEFAULT_SOURCE: none
-    devices:
-      - "/dev/ttyUSB0:/dev/ttyUSB0"
-    volumes:
-      - kneetrack-data:/data
-    healthcheck:
-      test: ["CMD", "python", "-c", "import urllib.request,sys; sys.exit(urllib.request.urlopen('http://127.0.0.1:8000/healthz').status != 200)"]
-      interval: 15s
-      timeout: 3s
       retries: 3
-      start_period: 30s
-    restart: unless-stopped
 
 volumes:
   kneetrack-data:
