@@ -167,6 +167,10 @@ class _Host:
             self.worker.terminate()
             self.worker.join(timeout=2)
         self.reader.join(timeout=timeout)
+        if not self.in_thread:
+            for q in (self.commands, self.results):
+                q.close()
+                q.join_thread()
 
 
 class SessionManager:
