@@ -24,7 +24,9 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import math
+import os
 import queue
+import signal
 import time
 import traceback
 from typing import Any, Protocol
@@ -280,12 +282,14 @@ def _reason(err: BaseException) -> str:
     return f"{type(err).__name__}: {err}{where}"
 
 
-def run_host(commands: QueueLike, results: QueueLike) -> None:
-    """The host loop; returns on ``("shutdown",)`` after ending every session as "stopped"."""
+def run_host(commands: QueueLike, results: QueueLike, *, parent_pid: int | None = None) -> None:
+    """The host loop; returns on ``("shutdown",)``, or once ``parent_pid`` is no longer our parent, after
+    ending every session as "stopped"."""
     sessions: dict[int, LiveSession] = {}
     next_tick = time.monotonic()
     running = True
     out: list[Any] = []  # shared with every LiveSession; handed over (copied) and cleared each tick
+    last_parent_check = time.time()
     while running:
         # Commands first, waiting at most until the next tick.
         while True:
@@ -299,6 +303,10 @@ def run_host(commands: QueueLike, results: QueueLike) -> None:
                 break
         next_tick = max(next_tick + TICK_S, time.monotonic())
         now = time.time()
+        if parent_pid is not None and now - last_parent_check > 1.0:
+            last_parent_check = now
+            if os.getppid() != parent_pid:
+                break
         for sid, live in list(sessions.items()):
             try:
                 finished = live.step(now)
@@ -363,8 +371,12 @@ def _command(cmd: tuple[Any, ...], sessions: dict[int, LiveSession], out: list[A
 
 def host_process_main(commands: QueueLike, results: QueueLike) -> None:
     """Entry point of a host process (spawned); warms the pipeline up before the first session."""
+    # Ctrl-C / SIGTERM reach the whole process group; the server stops its hosts itself ("shutdown"),
+    # after stopping their sessions cleanly, so a host ignores them. It exits if the server vanishes.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     try:
         import pipeline  # noqa: F401  (import cost paid now, not at the first session)
     finally:
         results.put([("ready",)])
-    run_host(commands, results)
+    run_host(commands, results, parent_pid=os.getppid())

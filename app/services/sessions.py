@@ -138,7 +138,8 @@ class _Host:
                 if self._closing.is_set() and not self.alive():
                     return
                 if not self.alive():
-                    self.on_batch(self, [("host_died", self._exit_description())])
+                    if not self._closing.is_set():
+                        self.on_batch(self, [("host_died", self._exit_description())])
                     return
                 continue
             except (EOFError, OSError):
@@ -156,7 +157,8 @@ class _Host:
 
     def restart(self) -> None:
         self.sessions.clear()
-        self._start()
+        if not self._closing.is_set():
+            self._start()
 
     def close(self, timeout: float = 10.0) -> None:
         self._closing.set()
