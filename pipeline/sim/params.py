@@ -34,7 +34,8 @@ class SimParams:
         field_ut, field_dip_deg: Earth field norm (µT) and dip (deg, field pointing down at +dip).
         mag_disturbance: a stretch of the motion (about a quarter) where one sensor's field is rotated
             about the vertical and gets a local field that changes norm and dip.
-        soft_tissue: band-limited (5-15 Hz) wobble of each sensor on its bone, 1-3° and 0.5-1.5 mm.
+        soft_tissue: wobble of each sensor on its bone: 1-3° and 2-6 mm at 0.5-3 Hz plus 0.2-0.4° and
+            0.3 mm of 5-15 Hz skin vibration.
         off_axis_deg: ab/adduction and internal/external rotation (deg at 90° flexion) coupled to flexion.
         slip_at_s: time (s) when sensor 2 is re-mounted with a new random orientation (changes j2).
         irregular_dt: jitter timestamps by up to ±30 % of the nominal step.

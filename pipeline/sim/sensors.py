@@ -84,7 +84,7 @@ class World:
     r2: FloatArray
     bias1: FloatArray  # (3,) rad/s
     bias2: FloatArray
-    wobble: tuple[tuple[SineSum, ...], ...] | None  # per sensor: 3 rotation (rad) + 3 translation (m)
+    wobble: tuple[tuple[SineSum | _Sum2, ...], ...] | None  # per sensor: 3 rotation (rad) + 3 translation (m)
     m_earth: FloatArray  # (3,) µT
 
     def mount2(self, t: FloatArray) -> FloatArray:
@@ -93,6 +93,16 @@ class World:
             return np.broadcast_to(self.A2, (*t.shape, 3, 3))
         s = smootherstep((t - self.slip_at_s) / SLIP_DURATION_S)
         return self.A2 @ exp_so3(s[:, None] * log_so3(self.A2.T @ self.A2_slip))
+
+
+class _Sum2:
+    """Sum of two tone sets, callable like a SineSum."""
+
+    def __init__(self, a: SineSum, b: SineSum) -> None:
+        self.a, self.b = a, b
+
+    def __call__(self, t: FloatArray) -> FloatArray:
+        return self.a(t) + self.b(t)
 
 
 def make_world(params: SimParams, rng_mount: np.random.Generator, rng_slip: np.random.Generator) -> World:
@@ -119,13 +129,26 @@ def make_world(params: SimParams, rng_mount: np.random.Generator, rng_slip: np.r
     bias1, bias2 = rng_mount.normal(0.0, params.gyro_bias_rad_s, (2, 3))
     wobble = None
     if params.soft_tissue:
-        wobble = tuple(
-            tuple(
-                [SineSum.random(rng_mount, n=4, f_lo=5.0, f_hi=15.0, peak=rot) for _ in range(3)]
-                + [SineSum.random(rng_mount, n=4, f_lo=5.0, f_hi=15.0, peak=tr) for _ in range(3)]
+        # Soft-tissue artefact as measured on thigh and shank (Leardini et al. 2005, doi:10.1016/
+        # j.gaitpost.2004.05.002): mostly at the movement's own frequencies (here 0.5-3 Hz, 1-3° and
+        # 2-6 mm), plus a small skin vibration after impacts (5-15 Hz, 0.2-0.4° and 0.3 mm). A
+        # continuous 1-3° at 5-15 Hz would add ~100°/s of non-hinge rate, far beyond real wobble.
+        def tones(rot: float, tr: float) -> tuple[SineSum | _Sum2, ...]:
+            slow_rot = [SineSum.random(rng_mount, n=4, f_lo=0.5, f_hi=3.0, peak=rot) for _ in range(3)]
+            fast_rot = [
+                SineSum.random(rng_mount, n=3, f_lo=5.0, f_hi=15.0, peak=rot * 0.13) for _ in range(3)
+            ]
+            slow_tr = [SineSum.random(rng_mount, n=4, f_lo=0.5, f_hi=3.0, peak=tr) for _ in range(3)]
+            fast_tr = [SineSum.random(rng_mount, n=3, f_lo=5.0, f_hi=15.0, peak=3e-4) for _ in range(3)]
+            return tuple(
+                [_Sum2(a, b) for a, b in zip(slow_rot, fast_rot, strict=True)]
+                + [_Sum2(a, b) for a, b in zip(slow_tr, fast_tr, strict=True)]
             )
+
+        wobble = tuple(
+            tones(rot, tr)
             for rot, tr in zip(
-                rng_mount.uniform(1.0, 3.0, 2) * _DEG, rng_mount.uniform(0.5e-3, 1.5e-3, 2), strict=True
+                rng_mount.uniform(1.0, 3.0, 2) * _DEG, rng_mount.uniform(2e-3, 6e-3, 2), strict=True
             )
         )
     A2_slip = random_rotation(rng_slip) if params.slip_at_s is not None else None

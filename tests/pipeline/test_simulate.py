@@ -305,8 +305,12 @@ def test_soft_tissue_wobble_is_small_and_band_limited() -> None:
     d = soft.recording.gyr2 - base.recording.gyr2
     spec = np.abs(np.fft.rfft(d[soft.truth.t > 4.0], axis=0)).sum(axis=1)
     freq = np.fft.rfftfreq(int((soft.truth.t > 4.0).sum()), 0.01)
-    band = (freq >= 4.5) & (freq <= 15.5)
-    assert spec[band].sum() > 0.8 * spec.sum()
+    # slow movement-related artefact (0.5-3 Hz) plus skin vibration (5-15 Hz), nothing above
+    assert spec[freq > 16.0].sum() < 0.1 * spec.sum()  # the rest is the gyro noise floor
+    assert spec[(freq >= 4.5) & (freq <= 15.5)].sum() > 0.1 * spec.sum()
+    # the non-hinge rate it adds stays physiological (tens of deg/s, not ~100)
+    rms = np.degrees(np.sqrt(np.mean(np.sum(d[soft.truth.t > 4.0] ** 2, axis=1))))
+    assert 3.0 < rms < 40.0
 
 
 def test_irregular_timestamps() -> None:
