@@ -11,13 +11,17 @@ from sqlmodel import Session, col, select
 
 from app.models import (
     AngleChunk,
+    AuditEvent,
+    AuthToken,
     KneeSession,
     SampleChunk,
     SessionEvent,
     SessionStatus,
+    ShareLink,
     Subject,
     SubjectCreate,
     SubjectUpdate,
+    User,
     utcnow,
 )
 
@@ -29,8 +33,8 @@ class ConflictError(Exception):
 # --- subjects ---------------------------------------------------------------------------------------
 
 
-def create_subject(db: Session, data: SubjectCreate) -> Subject:
-    subject = Subject.model_validate(data)
+def create_subject(db: Session, data: SubjectCreate, *, owner_id: int | None = None) -> Subject:
+    subject = Subject.model_validate(data, update={"owner_id": owner_id})
     db.add(subject)
     try:
         db.commit()
@@ -41,8 +45,14 @@ def create_subject(db: Session, data: SubjectCreate) -> Subject:
     return subject
 
 
-def list_subjects(db: Session, *, offset: int = 0, limit: int = 100) -> Sequence[Subject]:
-    return db.exec(select(Subject).order_by(col(Subject.id)).offset(offset).limit(limit)).all()
+def list_subjects(
+    db: Session, *, owner_id: int | None = None, offset: int = 0, limit: int = 100
+) -> Sequence[Subject]:
+    """Subjects by id; only those of ``owner_id`` when given (a clinician's view)."""
+    stmt = select(Subject)
+    if owner_id is not None:
+        stmt = stmt.where(Subject.owner_id == owner_id)
+    return db.exec(stmt.order_by(col(Subject.id)).offset(offset).limit(limit)).all()
 
 
 def get_subject(db: Session, subject_id: int) -> Subject | None:
@@ -88,10 +98,13 @@ def list_sessions(
     *,
     status: str | None = None,
     subject_id: int | None = None,
+    owner_id: int | None = None,
     offset: int = 0,
     limit: int = 100,
 ) -> Sequence[KneeSession]:
     stmt = select(KneeSession)
+    if owner_id is not None:
+        stmt = stmt.where(KneeSession.owner_id == owner_id)
     if status is not None:
         stmt = stmt.where(KneeSession.status == status)
     if subject_id is not None:
@@ -122,12 +135,12 @@ def finish_session(
     update_session(db, session_id, status=status.value, ended_at=utcnow(), failure_reason=reason, **summary)
 
 
-def fail_interrupted_sessions(db: Session, reason: str) -> int:
-    """Sessions left 'running' by a server that died: mark them failed. Returns how many."""
+def interrupt_running_sessions(db: Session, reason: str) -> int:
+    """Sessions left 'running' by a server that died: mark them 'interrupted'. Returns how many."""
     stmt = (
         update(KneeSession)
         .where(col(KneeSession.status) == SessionStatus.running.value)
-        .values(status=SessionStatus.failed.value, failure_reason=reason, ended_at=utcnow())
+        .values(status=SessionStatus.interrupted.value, failure_reason=reason, ended_at=utcnow())
     )
     n = db.exec(stmt).rowcount
     db.commit()
@@ -136,7 +149,7 @@ def fail_interrupted_sessions(db: Session, reason: str) -> int:
 
 def delete_session(db: Session, session_id: int) -> None:
     # Children first: correct on any backend, whether or not ON DELETE CASCADE is enforced.
-    for table in (SampleChunk, AngleChunk, SessionEvent):
+    for table in (SampleChunk, AngleChunk, SessionEvent, ShareLink):
         db.exec(delete(table).where(col(table.session_id) == session_id))
     db.exec(delete(KneeSession).where(col(KneeSession.id) == session_id))
     db.commit()
@@ -198,3 +211,118 @@ def iter_chunk_pairs(
             yield r, angles.get(r.seq)
         last = seqs[-1]
         db.expunge_all()
+
+
+# --- users, login tokens, share links, audit --------------------------------------------------------
+
+
+def count_users(db: Session) -> int:
+    return int(db.exec(select(func.count()).select_from(User)).one())
+
+
+def get_user_by_name(db: Session, username: str) -> User | None:
+    return db.exec(select(User).where(User.username == username)).first()
+
+
+def create_user(db: Session, *, username: str, password_hash: str, is_admin: bool = False) -> User:
+    user = User(username=username, password_hash=password_hash, is_admin=is_admin)
+    db.add(user)
+    try:
+        db.commit()
+    except IntegrityError as err:
+        db.rollback()
+        raise ConflictError(f"a user named {username!r} already exists") from err
+    db.refresh(user)
+    return user
+
+
+def list_users(db: Session) -> Sequence[User]:
+    return db.exec(select(User).order_by(col(User.id))).all()
+
+
+def set_password_hash(db: Session, user: User, password_hash: str) -> None:
+    user.password_hash = password_hash
+    db.add(user)
+    db.commit()
+
+
+def first_admin(db: Session) -> User | None:
+    return db.exec(select(User).where(col(User.is_admin).is_(True)).order_by(col(User.id))).first()
+
+
+def add_token(db: Session, token: AuthToken) -> AuthToken:
+    db.add(token)
+    db.commit()
+    db.refresh(token)
+    return token
+
+
+def token_with_user(db: Session, token_hash: str) -> tuple[AuthToken, User] | None:
+    row = db.exec(select(AuthToken, User).join(User).where(AuthToken.token_hash == token_hash)).first()
+    return None if row is None else (row[0], row[1])
+
+
+def get_token(db: Session, token_id: int) -> AuthToken | None:
+    return db.get(AuthToken, token_id)
+
+
+def delete_token(db: Session, token_id: int) -> None:
+    db.exec(delete(AuthToken).where(col(AuthToken.id) == token_id))
+    db.commit()
+
+
+def delete_expired_tokens(db: Session) -> int:
+    n = db.exec(delete(AuthToken).where(col(AuthToken.expires_at) < utcnow())).rowcount
+    db.commit()
+    return int(n or 0)
+
+
+def add_share_link(db: Session, link: ShareLink) -> ShareLink:
+    db.add(link)
+    db.commit()
+    db.refresh(link)
+    return link
+
+
+def share_link_by_hash(db: Session, token_hash: str) -> ShareLink | None:
+    return db.exec(select(ShareLink).where(ShareLink.token_hash == token_hash)).first()
+
+
+def get_share_link(db: Session, link_id: int) -> ShareLink | None:
+    return db.get(ShareLink, link_id)
+
+
+def list_share_links(db: Session, session_id: int) -> Sequence[ShareLink]:
+    stmt = select(ShareLink).where(ShareLink.session_id == session_id).order_by(col(ShareLink.id))
+    return db.exec(stmt).all()
+
+
+def revoke_share_link(db: Session, link: ShareLink) -> ShareLink:
+    if link.revoked_at is None:
+        link.revoked_at = utcnow()
+        db.add(link)
+        db.commit()
+        db.refresh(link)
+    return link
+
+
+def add_audit(db: Session, event: AuditEvent) -> None:
+    db.add(event)
+    db.commit()
+
+
+def list_audit(
+    db: Session,
+    *,
+    session_id: int | None = None,
+    action: str | None = None,
+    offset: int = 0,
+    limit: int = 100,
+) -> Sequence[AuditEvent]:
+    """Newest first."""
+    stmt = select(AuditEvent)
+    if session_id is not None:
+        stmt = stmt.where(AuditEvent.session_id == session_id)
+    if action is not None:
+        stmt = stmt.where(AuditEvent.action == action)
+    return db.exec(stmt.order_by(col(AuditEvent.id).desc()).offset(offset).limit(limit)).all()

@@ -25,7 +25,9 @@ from app.api.main import api_router
 from app.core.config import Settings, get_settings
 from app.core.db import make_engine
 from app.core.migrations import upgrade_to_head
+from app.core.security import LoginLimiter
 from app.models import KneeSession, SimulatorSourceSpec
+from app.services import accounts
 from app.services.hub import Hub
 from app.services.sessions import SessionManager
 
@@ -34,9 +36,11 @@ log = logging.getLogger("app")
 
 def _start_demo(manager: SessionManager, engine: Engine, exercise: str) -> int:
     with Session(engine) as db:
+        admin = crud.first_admin(db)
         row = crud.create_session(
             db,
             KneeSession(
+                owner_id=admin.id if admin else None,
                 exercise=exercise,
                 notes="demo session created at start-up (KNEE_DEFAULT_SOURCE=simulator)",
                 source_kind="simulator",
@@ -55,9 +59,10 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         await run_in_threadpool(upgrade_to_head, settings.database_url)
     engine = make_engine(settings.database_url)
     with Session(engine) as db:
-        n = crud.fail_interrupted_sessions(db, "the server stopped while the session was running")
+        n = crud.interrupt_running_sessions(db, "the server stopped while the session was running")
     if n:
-        log.warning("marked %d interrupted session(s) failed", n)
+        log.warning("marked %d session(s) interrupted (the server had stopped while they ran)", n)
+    _announce_login(settings, await run_in_threadpool(accounts.ensure_first_admin, engine, settings))
     hub = Hub()
     manager = SessionManager(
         engine=engine, hub=hub, loop=asyncio.get_running_loop(), worker_processes=settings.worker_processes
@@ -73,6 +78,23 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
     finally:
         await run_in_threadpool(manager.shutdown)
         engine.dispose()
+
+
+def _announce_login(settings: Settings, boot: accounts.Bootstrap) -> None:
+    """Tell whoever started the server how to log in (``make run`` shows this); a generated password is
+    printed this once and never again (only its hash is stored)."""
+    url = f"http://{settings.host}:{settings.port}/login.html"
+    lines = [f"KneeTrack: log in at {url} as {boot.username!r}"]
+    if boot.generated_password:
+        lines.append(
+            f"  first start: created admin {boot.username!r} with password {boot.generated_password}"
+        )
+        lines.append(
+            "  (shown only now; set KNEE_ADMIN_USER/KNEE_ADMIN_PASSWORD before the first start to choose)"
+        )
+    elif boot.created:
+        lines.append("  first start: created that admin with the password from KNEE_ADMIN_PASSWORD")
+    print("\n".join(lines), flush=True)
 
 
 async def _validation_error(_request: Request, exc: Exception) -> JSONResponse:
@@ -112,8 +134,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         summary="Knee flexion angles from two IMUs: live sessions, recordings, exports.",
         version="0.1.0",
         lifespan=lifespan,
+        max_body_size=settings.max_body_bytes,
     )
     app.state.settings = settings
+    app.state.login_limiter = LoginLimiter(
+        window_s=settings.login_window_s,
+        limits={"ip": settings.login_max_failures_ip, "user": settings.login_max_failures_user},
+    )
     app.add_exception_handler(RequestValidationError, _validation_error)
     app.add_exception_handler(HTTPException, _http_error)
     app.add_exception_handler(Exception, _unexpected)

@@ -33,6 +33,137 @@ class SessionStatus(StrEnum):
     stopped = "stopped"  # stopped by a user
     completed = "completed"  # the source ended (a replayed recording reached its end)
     failed = "failed"
+    interrupted = "interrupted"  # the server died (kill -9, power loss) while the session was running
+
+
+MAX_ID = 2**31 - 1
+"""Largest id the API accepts (ids beyond it cannot exist and would overflow some backends)."""
+
+
+# --- users, login tokens, share links, audit log ----------------------------------------------------
+
+
+class User(SQLModel, table=True):
+    """A clinician (or an admin, who sees every subject and session). Passwords: argon2id hashes."""
+
+    __tablename__ = "users"
+    id: int | None = Field(default=None, primary_key=True)
+    username: str = Field(max_length=64, unique=True, index=True)
+    password_hash: str = Field(max_length=255)
+    is_admin: bool = False
+    is_active: bool = True
+    created_at: datetime = Field(default_factory=utcnow, sa_type=DateTime(timezone=True))
+
+
+class AuthToken(SQLModel, table=True):
+    """One login: the SHA-256 of the bearer/cookie token (the token itself is never stored) and the CSRF
+    token that cookie-authenticated state-changing requests must echo in ``X-CSRF-Token``."""
+
+    __tablename__ = "auth_tokens"
+    id: int | None = Field(default=None, primary_key=True)
+    user_id: int = Field(foreign_key="users.id", ondelete="CASCADE", index=True)
+    token_hash: str = Field(max_length=64, unique=True, index=True)
+    csrf_token: str = Field(max_length=64)
+    created_at: datetime = Field(default_factory=utcnow, sa_type=DateTime(timezone=True))
+    expires_at: datetime = Field(sa_type=DateTime(timezone=True))
+
+
+class ShareLink(SQLModel, table=True):
+    """Read-only remote monitoring of one session: watch it live until ``expires_at`` or revocation."""
+
+    __tablename__ = "share_links"
+    id: int | None = Field(default=None, primary_key=True)
+    session_id: int = Field(foreign_key="sessions.id", ondelete="CASCADE", index=True)
+    token_hash: str = Field(max_length=64, unique=True, index=True)
+    created_by: int | None = Field(default=None, foreign_key="users.id", ondelete="SET NULL")
+    created_at: datetime = Field(default_factory=utcnow, sa_type=DateTime(timezone=True))
+    expires_at: datetime = Field(sa_type=DateTime(timezone=True))
+    revoked_at: datetime | None = Field(default=None, sa_type=DateTime(timezone=True))
+    note: str = Field(default="", max_length=200)
+
+
+class AuditEvent(SQLModel, table=True):
+    """Who did what when: exports, logins, share links, deletions. No foreign keys on purpose: the trail
+    outlives the user and the session it names."""
+
+    __tablename__ = "audit_log"
+    id: int | None = Field(default=None, primary_key=True)
+    at: datetime = Field(default_factory=utcnow, sa_type=DateTime(timezone=True), index=True)
+    user_id: int | None = None
+    username: str = Field(default="", max_length=64)
+    action: str = Field(max_length=64, index=True)
+    session_id: int | None = Field(default=None, index=True)
+    client: str = Field(default="", max_length=100)
+    detail: dict[str, Any] = Field(default_factory=dict, sa_column=Column(JSON, nullable=False))
+
+
+Username = Annotated[str, PydField(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.@-]+$")]
+
+
+class LoginRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    username: str = PydField(min_length=1, max_length=64)
+    password: str = PydField(min_length=1, max_length=1024)
+
+
+class UserPublic(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    id: int
+    username: str
+    is_admin: bool
+    is_active: bool
+    created_at: datetime
+
+
+class LoginResponse(BaseModel):
+    access_token: str = PydField(description="Use as `Authorization: Bearer ...` or `?token=` on WebSockets.")
+    token_type: Literal["bearer"] = "bearer"
+    csrf_token: str = PydField(
+        description="Send as `X-CSRF-Token` on cookie-authenticated POST/PATCH/DELETE."
+    )
+    expires_at: datetime
+    user: UserPublic
+
+
+class UserCreate(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    username: Username
+    password: str = PydField(min_length=10, max_length=1024)
+    is_admin: bool = False
+
+
+class ShareLinkCreate(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    expires_in_s: int = PydField(default=3600, ge=60, le=7 * 86400, description="Lifetime, s (max 7 days).")
+    note: str = PydField(default="", max_length=200, description="Who it is for (shown in the list).")
+
+
+class ShareLinkPublic(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    id: int
+    session_id: int
+    created_by: int | None
+    created_at: datetime
+    expires_at: datetime
+    revoked_at: datetime | None
+    note: str
+
+
+class ShareLinkCreated(ShareLinkPublic):
+    token: str = PydField(description="Shown once. Watchers pass it as `?share=` (page, REST, WebSocket).")
+    url: str = PydField(description="Dashboard URL that watches the session with this link.")
+
+
+class AuditEventPublic(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    id: int
+    at: datetime
+    user_id: int | None
+    username: str
+    action: str
+    session_id: int | None
+    client: str
+    detail: dict[str, Any]
 
 
 # --- subjects ---------------------------------------------------------------------------------------
@@ -48,16 +179,19 @@ class Subject(SubjectBase, table=True):
     __tablename__ = "subjects"
     id: int | None = Field(default=None, primary_key=True)
     code: str = Field(max_length=64, unique=True, index=True)
+    owner_id: int | None = Field(default=None, foreign_key="users.id", ondelete="SET NULL", index=True)
     created_at: datetime = Field(default_factory=utcnow, sa_type=DateTime(timezone=True))
 
 
 class SubjectCreate(SQLModel):
+    model_config = ConfigDict(extra="forbid")  # type: ignore[assignment]
     code: str = Field(min_length=1, max_length=64, description="Pseudonymous subject code, unique.")
     leg: Leg = "unknown"
     notes: str = Field(default="", max_length=4000)
 
 
 class SubjectUpdate(SQLModel):
+    model_config = ConfigDict(extra="forbid")  # type: ignore[assignment]
     code: str | None = Field(default=None, min_length=1, max_length=64)
     leg: Leg | None = None
     notes: str | None = Field(default=None, max_length=4000)
@@ -65,6 +199,7 @@ class SubjectUpdate(SQLModel):
 
 class SubjectPublic(SubjectBase):
     id: int
+    owner_id: int | None = None
     created_at: datetime
 
 
@@ -77,6 +212,7 @@ class KneeSession(SQLModel, table=True):
     __tablename__ = "sessions"
     id: int | None = Field(default=None, primary_key=True)
     subject_id: int | None = Field(default=None, foreign_key="subjects.id", ondelete="SET NULL", index=True)
+    owner_id: int | None = Field(default=None, foreign_key="users.id", ondelete="SET NULL", index=True)
     exercise: str = Field(max_length=32)
     placement: str = Field(default="", max_length=200)
     notes: str = Field(default="", max_length=4000)
@@ -151,7 +287,9 @@ class SimulatorSourceSpec(BaseModel):
     model_config = ConfigDict(extra="forbid")
     kind: Literal["simulator"] = "simulator"
     rate_hz: float = PydField(default=100.0, gt=0, le=1000, description="Sample rate, Hz.")
-    seed: int | None = PydField(default=None, description="Simulator seed; random when omitted.")
+    seed: int | None = PydField(
+        default=None, ge=0, le=2**32 - 1, description="Simulator seed; random if omitted."
+    )
 
 
 class SerialSourceSpec(BaseModel):
@@ -182,11 +320,13 @@ SourceSpec = Annotated[SimulatorSourceSpec | SerialSourceSpec, PydField(discrimi
 class SessionCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
     exercise: Exercise = "free"
-    subject_id: int | None = None
+    subject_id: int | None = PydField(default=None, ge=1, le=MAX_ID)
     placement: str = PydField(default="", max_length=200, description="Free text: where the sensors sit.")
     notes: str = PydField(default="", max_length=4000)
     source: SourceSpec = PydField(default_factory=SimulatorSourceSpec)
-    seed: int | None = PydField(default=None, description="Particle-filter seed; random when omitted.")
+    seed: int | None = PydField(
+        default=None, ge=0, le=2**32 - 1, description="Particle-filter seed; random when omitted."
+    )
     params: dict[str, Any] = PydField(
         default_factory=dict, description="Overrides of pipeline.PipelineParams fields, by name."
     )
@@ -196,6 +336,7 @@ class SessionPublic(BaseModel):
     model_config = ConfigDict(from_attributes=True)
     id: int
     subject_id: int | None
+    owner_id: int | None = None
     exercise: str
     placement: str
     notes: str

@@ -5,7 +5,11 @@ frame = pipe.update(sample)          # online, one Sample -> one Frame
 result = process(recording)          # batch, same numbers
 """
 
-from pipeline.knee import (
+from pipeline._numba_cache import configure as _configure_numba_cache
+
+_configure_numba_cache()
+
+from pipeline.knee import (  # noqa: E402
     EVENT_NAMES,
     Frame,
     KneePipeline,

@@ -77,7 +77,13 @@ A_T_CONV = 24  # s since the axis converged (0 while not converged)
 A_MAG_T = 25  # time of the last sample with both magnetometers (-inf: none)
 A_ANCHOR = 26  # rad added to the angle to keep it continuous over an axis re-initialisation
 A_ANCHOR_PENDING = 27  # 1: re-anchor at the next convergence
-N_ASTATE = 28
+A_BMIN_CUR = 28  # minimum output angle (rad) in the current / previous 5 s block (converged samples)
+A_BMIN_PREV = 29
+A_BLOCK_T0 = 30
+A_PRE_MIN = 31  # minimum flexion in the ~5-10 s before an axis re-initialisation (rad; inf: unknown)
+A_WIN_LEFT = 32  # s left in the window that re-anchors the minimum after re-convergence
+A_WIN_MIN = 33
+N_ASTATE = 34
 
 # quaternion rows in the (6, 4) array `zq`
 ZQ1 = 0  # zero pose q1, q2
@@ -135,6 +141,7 @@ def new_angle_state() -> tuple[FloatArray, FloatArray]:
     st[A_FLEX] = 1.0
     st[A_PREV_T] = math.nan
     st[A_MAG_T] = -math.inf
+    st[A_BMIN_CUR] = st[A_BMIN_PREV] = st[A_PRE_MIN] = st[A_WIN_MIN] = math.inf
     zq = np.zeros((6, 4))
     zq[ZQ1, 0] = zq[ZQ2, 0] = 1.0
     return st, zq
@@ -414,26 +421,43 @@ def angle_step(
     alpha_0 = eq39_angle(rzero1, rzero2, j1, j2s, work)
     meas = _wrap(alpha_m - alpha_0)
 
-    if spread_rad < 3.0 * cfg[K_CONV_HINT]:
+    if spread_rad < 8.0 * cfg[K_CONV_HINT]:
         st[A_FLEX_POS] = max(st[A_FLEX_POS], meas)
         st[A_FLEX_NEG] = max(st[A_FLEX_NEG], -meas)
         if st[A_FLEX_LOCKED] == 0.0:
             # decide once, on decisive evidence only: a symmetric motion never flips the sign
             big = max(st[A_FLEX_POS], st[A_FLEX_NEG])
             small = min(st[A_FLEX_POS], st[A_FLEX_NEG])
+            # until then follow the larger excursion (with hysteresis), so the output already has
+            # the sign it will keep once locked
+            f = st[A_FLEX]
+            if big > math.radians(5.0) and (f > 0.0 and st[A_FLEX_NEG] > 1.3 * st[A_FLEX_POS]):
+                f = -1.0
+            elif big > math.radians(5.0) and (f < 0.0 and st[A_FLEX_POS] > 1.3 * st[A_FLEX_NEG]):
+                f = 1.0
             if big > cfg[K_FLEX_LOCK] and small < 0.5 * big:
                 st[A_FLEX_LOCKED] = 1.0
                 f = 1.0 if st[A_FLEX_POS] >= st[A_FLEX_NEG] else -1.0
-                if f != st[A_FLEX]:
-                    st[A_FLEX] = f
-                    events |= EV_BRANCH
+            if f != st[A_FLEX]:
+                st[A_FLEX] = f
+                events |= EV_BRANCH
     f = st[A_FLEX]
     if st[A_ANCHOR_PENDING] != 0.0 and converged:
-        # the axis re-converged after a re-initialisation (sensor slipped): continue from the
-        # gyro-integrated angle instead of jumping to a zero pose taken with the old mounting
+        # the axis re-converged after a re-initialisation (sensor slipped): the zero pose was taken
+        # with the old mounting. Continue from the gyro-integrated angle for now, then (below) shift
+        # the zero so the extended-knee minimum matches the one before the slip.
         st[A_ANCHOR_PENDING] = 0.0
         st[A_ANCHOR] = _wrap(st[A_ALPHA] - f * meas)
+        st[A_WIN_LEFT] = 4.0
+        st[A_WIN_MIN] = math.inf
     target = f * meas + st[A_ANCHOR]
+    if st[A_WIN_LEFT] > 0.0 and converged:
+        st[A_WIN_MIN] = min(st[A_WIN_MIN], target)
+        st[A_WIN_LEFT] -= dt
+        if st[A_WIN_LEFT] <= 0.0 and math.isfinite(st[A_PRE_MIN]) and math.isfinite(st[A_WIN_MIN]):
+            st[A_ANCHOR] += st[A_PRE_MIN] - st[A_WIN_MIN]
+            target = f * meas + st[A_ANCHOR]
+            events |= EV_BRANCH
     if events or st[A_ALPHA_INIT] == 0.0:
         st[A_ALPHA] = target
         st[A_ALPHA_INIT] = 1.0
@@ -446,5 +470,20 @@ def angle_step(
         if st[A_ANCHOR_PENDING] != 0.0:
             gain = 0.0  # re-converging: gyro only
         st[A_ALPHA] = pred + gain * _wrap(target - pred)
+    if converged and st[A_ANCHOR_PENDING] == 0.0 and st[A_WIN_LEFT] <= 0.0:
+        if st[A_T] - st[A_BLOCK_T0] > 5.0:
+            st[A_BMIN_PREV] = st[A_BMIN_CUR]
+            st[A_BMIN_CUR] = math.inf
+            st[A_BLOCK_T0] = st[A_T]
+        st[A_BMIN_CUR] = min(st[A_BMIN_CUR], st[A_ALPHA])
     st[A_BIAS] = -math.degrees(f * alpha_0)
     return events
+
+
+@nb.njit(cache=True)
+def note_reinitialisation(st: FloatArray) -> None:
+    """The axis filter re-initialised: keep the recent minimum flexion, re-anchor after re-convergence."""
+    st[A_ANCHOR_PENDING] = 1.0
+    st[A_PRE_MIN] = min(st[A_BMIN_CUR], st[A_BMIN_PREV])
+    st[A_BMIN_CUR] = st[A_BMIN_PREV] = math.inf
+    st[A_WIN_LEFT] = 0.0

@@ -14,7 +14,6 @@ from numpy.typing import NDArray
 
 from pipeline.angle import (
     A_ALPHA,
-    A_ANCHOR_PENDING,
     A_BIAS,
     A_DELTA_FULL,
     A_MAG_T,
@@ -25,6 +24,7 @@ from pipeline.angle import (
     angle_step,
     heading_and_branch,
     is_still,
+    note_reinitialisation,
     quat_to_matrix,
     track_zero_pose,
 )
@@ -66,7 +66,7 @@ def run_block(
     acfg: FloatArray, asc: FloatArray,
     p1: FloatArray, p2: FloatArray, logw: FloatArray, w: FloatArray, ll: FloatArray, anc: IntArray,
     tmp1: FloatArray, tmp2: FloatArray, est: FloatArray, m1: FloatArray, m2: FloatArray,
-    dir1: FloatArray, dir2: FloatArray,
+    dir1: FloatArray, dir2: FloatArray, buf: FloatArray,
     kcfg: FloatArray, kst: FloatArray, zq: FloatArray, rcfg: FloatArray, rst: FloatArray,
     t: FloatArray, g1: FloatArray, a1: FloatArray, g2: FloatArray, a2: FloatArray,
     q1: FloatArray, q2: FloatArray, mag: FloatArray, rng: np.random.Generator, out: FloatArray,
@@ -116,10 +116,10 @@ def run_block(
         if dt > 0.0:
             events |= axis_step(
                 acfg, asc, p1, p2, logw, w, ll, anc, tmp1, tmp2, est, m1, m2, dir1, dir2,
-                g1[k], g2[k], d1, d2, dt, rng,
+                g1[k], g2[k], d1, d2, dt, rng, buf,
             )  # fmt: skip
             if events & EV_REINIT:
-                kst[A_ANCHOR_PENDING] = 1.0
+                note_reinitialisation(kst)
         converged = asc[S_CONVERGED] != 0.0
         events |= angle_step(
             kcfg,

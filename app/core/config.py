@@ -6,7 +6,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field, model_validator
+from pydantic import Field, SecretStr, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -37,6 +37,28 @@ class Settings(BaseSettings):
     frontend_dir: Path = Path("frontend")
     viewer_queue_len: int = Field(default=64, ge=1, description="Messages buffered per WebSocket viewer.")
     log_level: str = "info"
+
+    # --- accounts and limits ---
+    admin_user: str = Field(
+        default="admin", min_length=1, max_length=64, description="Name of the first admin (KNEE_ADMIN_USER)."
+    )
+    admin_password: SecretStr | None = Field(
+        default=None,
+        description="Password of the first admin (KNEE_ADMIN_PASSWORD); unset: a random one, printed once.",
+    )
+    token_ttl_s: int = Field(default=12 * 3600, ge=60, description="Lifetime of a login token, s.")
+    cookie_secure: Literal["auto", "always", "never"] = Field(
+        default="auto",
+        description="Secure cookies: 'auto' when the request came over https (or via a TLS proxy).",
+    )
+    login_window_s: float = Field(default=60.0, gt=0, description="Window of the login rate limit, s.")
+    login_max_failures_user: int = Field(
+        default=5, ge=1, description="Failed logins per username per window."
+    )
+    login_max_failures_ip: int = Field(default=20, ge=1, description="Failed logins per client per window.")
+    max_body_bytes: int = Field(default=1 << 20, ge=1024, description="Largest JSON request body, bytes.")
+    max_upload_bytes: int = Field(default=256 << 20, ge=1024, description="Largest recording upload, bytes.")
+    max_upload_rows: int = Field(default=2_000_000, ge=1, description="Most data rows in one upload.")
 
     @model_validator(mode="after")
     def _default_database_url(self) -> Settings:

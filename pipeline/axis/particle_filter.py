@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pipeline.axis.model import MODEL_NAMES, SEEL, THESIS, seel_loglik, thesis_loglik
+from pipeline.axis.refine import B_G1, B_G2, B_W, refine_seel, seel_window_cost
 from pipeline.axis.resampling import RESAMPLING_SCHEMES, effective_sample_size, resample
 from pipeline.axis.sphere import dominant_direction, draw_around, draw_uniform, principal_axis
 
@@ -59,7 +60,12 @@ C_CONV_SPREAD = 18
 C_SCHEME = 19
 C_STILL_GYR = 20
 C_MAX_DT = 21
-N_CFG = 22
+C_GN_EVERY = 22
+C_GN_MIN = 23
+C_GN_FRAC = 24
+C_GN_ITERS = 25
+C_GN_ON = 26
+N_CFG = 27
 
 # --- indices into the float64 scalar state array ---
 S_T_MOTION = 0  # s of informative motion since (re)initialisation
@@ -72,7 +78,13 @@ S_CONVERGED = 6  # 0/1
 S_DOM1 = 7  # dominance λmax/trace of the gyro second moment, sensor 1
 S_DOM2 = 8
 S_LAST_BEST = 9  # last best normalised squared residual
-N_STATE = 10
+S_BUF_N = 10  # filled rows of the refinement window
+S_BUF_POS = 11
+S_SINCE_GN = 12  # informative samples since the last refinement
+S_GN_MOVES = 13  # refinements that moved particles
+S_RATE1 = 14  # decaying mean square gyro rate of each sensor, rad²/s² (τ = 1 s)
+S_RATE2 = 15
+N_STATE = 16
 
 # --- event bits returned by axis_step ---
 EV_REINIT = 1
@@ -112,6 +124,12 @@ class AxisParams:
     converged_spread_deg: float = 5.0
     still_gyro_rad_s: float = 0.1  # both gyros below: the sample is uninformative (no update)
     max_dt_s: float = 0.05
+    refine: bool = True  # Gauss-Newton moves on a window of recent samples (Seel's residual)
+    refine_window: int = 256  # samples
+    refine_every: int = 20  # informative samples between refinements
+    refine_min_samples: int = 50
+    refine_fraction: float = 0.2  # share of particles moved to the refined axes
+    refine_iterations: int = 6
 
     def __post_init__(self) -> None:
         if self.n_particles < 10:
@@ -149,6 +167,11 @@ class AxisParams:
         c[C_SCHEME] = RESAMPLING_SCHEMES[self.resampling]
         c[C_STILL_GYR] = self.still_gyro_rad_s
         c[C_MAX_DT] = self.max_dt_s
+        c[C_GN_EVERY] = self.refine_every
+        c[C_GN_MIN] = self.refine_min_samples
+        c[C_GN_FRAC] = self.refine_fraction
+        c[C_GN_ITERS] = self.refine_iterations
+        c[C_GN_ON] = 1.0 if self.refine else 0.0
         return c
 
 
@@ -161,9 +184,11 @@ class AxisState:
         est: (2, 3) current estimate [j1, j2], unit, sign-continuous.
         m1, m2: (3, 3) decaying second moments of each gyro (rad²/s²), for the warm start.
         sc: (N_STATE,) scalars, see the S_* indices.
+        buf: (W, 7) window of recent informative samples for the refinement: g1, g2 (rad/s), 1/σ.
     """
 
-    def __init__(self, n: int) -> None:
+    def __init__(self, n: int, window: int = 256) -> None:
+        self.buf = np.zeros((window, 7))
         self.p1 = np.zeros((n, 3))
         self.p2 = np.zeros((n, 3))
         self.logw = np.zeros(n)
@@ -212,8 +237,13 @@ def initialise(
     sc[S_T_MOTION] = 0.0
     sc[S_DIV] = 0.0
     sc[S_CONVERGED] = 0.0
-    sc[S_SPREAD1] = principal_axis(p1, w, est[0], 30)
-    sc[S_SPREAD2] = principal_axis(p2, w, est[1], 30)
+    sc[S_BUF_N] = 0.0  # the window holds samples from before a slip: forget them too
+    sc[S_BUF_POS] = 0.0
+    sc[S_SINCE_GN] = 0.0
+    # the estimate itself is kept: the next power iterations start from it, so after a re-initialisation
+    # the axis comes back with the sign it had (continuity of the angle's sign)
+    sc[S_SPREAD1] = principal_axis(p1, w, est[0].copy(), 30)
+    sc[S_SPREAD2] = principal_axis(p2, w, est[1].copy(), 30)
 
 
 @nb.njit(cache=True)
@@ -234,13 +264,49 @@ def _update_moment(m: FloatArray, g: FloatArray, a: float) -> None:
 
 
 @nb.njit(cache=True)
+def _refine_move(
+    cfg: FloatArray, sc: FloatArray, p1: FloatArray, p2: FloatArray, logw: FloatArray, w: FloatArray,
+    est: FloatArray, m1: FloatArray, m2: FloatArray, dir1: FloatArray, dir2: FloatArray,
+    buf: FloatArray, rng: np.random.Generator,
+) -> bool:  # fmt: skip
+    """Refine from the estimate and from the dominant gyro directions; move particles if it helps."""
+    n = int(sc[S_BUF_N])
+    best1 = est[0].copy()
+    best2 = est[1].copy()
+    current = seel_window_cost(buf, n, best1, best2)
+    best = refine_seel(buf, n, best1, best2, int(cfg[C_GN_ITERS]))
+    if dominant_direction(m1, dir1) > 0.0 and dominant_direction(m2, dir2) > 0.0:
+        c1 = dir1.copy()
+        c2 = dir2.copy()
+        cost = refine_seel(buf, n, c1, c2, int(cfg[C_GN_ITERS]))
+        if cost < best:
+            best, best1, best2 = cost, c1, c2
+    if not best < 0.95 * current:
+        return False
+    # move the lightest particles next to the refined axes, at the weight of the heaviest
+    n_move = int(cfg[C_GN_FRAC] * p1.shape[0])
+    order = np.argsort(w)
+    spread = max(sc[S_SPREAD1], sc[S_SPREAD2])
+    sigma = min(max(0.3 * spread, cfg[C_ROUGH_MIN]), cfg[C_ROUGH_MAX])
+    top = logw.max()
+    for k in range(n_move):
+        i = order[k]
+        draw_around(p1, i, best1, sigma, rng)
+        draw_around(p2, i, best2, sigma, rng)
+        logw[i] = top
+    normalise_weights(logw, w)
+    sc[S_GN_MOVES] += 1.0
+    return True
+
+
+@nb.njit(cache=True)
 def axis_step(
     cfg: FloatArray, sc: FloatArray,
     p1: FloatArray, p2: FloatArray, logw: FloatArray, w: FloatArray, ll: FloatArray,
     anc: IntArray, tmp1: FloatArray, tmp2: FloatArray, est: FloatArray,
     m1: FloatArray, m2: FloatArray, dir1: FloatArray, dir2: FloatArray,
     g1: FloatArray, g2: FloatArray, d1: FloatArray, d2: FloatArray, dt: float,
-    rng: np.random.Generator,
+    rng: np.random.Generator, buf: FloatArray,
 ) -> int:  # fmt: skip
     """One sample: likelihood update, ESS-triggered resampling + roughening, divergence, estimate.
 
@@ -282,6 +348,9 @@ def axis_step(
         logw[i] += ll[i]
     normalise_weights(logw, w)
     sc[S_T_MOTION] = t_motion + dt
+    a_rate = min(1.0, dt / 1.0)
+    sc[S_RATE1] += a_rate * (n1 * n1 - sc[S_RATE1])
+    sc[S_RATE2] += a_rate * (n2 * n2 - sc[S_RATE2])
 
     # divergence: the best particle explains the data badly, for a while, after convergence
     r = best / var
@@ -309,6 +378,11 @@ def axis_step(
         shrink = cfg[C_ROUGH_K] * n ** (-0.25)
         s1 = min(max(shrink * sc[S_SPREAD1], cfg[C_ROUGH_MIN]), cfg[C_ROUGH_MAX])
         s2 = min(max(shrink * sc[S_SPREAD2], cfg[C_ROUGH_MIN]), cfg[C_ROUGH_MAX])
+        # roughen only what the data constrain now: a still segment (a seated thigh) says nothing
+        # about its axis, and jittering it anyway lets it random-walk away from what earlier motion
+        # found (Gordon's spread-proportional scale then feeds on its own growth)
+        s1 *= min(1.0, math.sqrt(sc[S_RATE1]) / 0.3)
+        s2 *= min(1.0, math.sqrt(sc[S_RATE2]) / 0.3)
         _roughen(p1, s1, rng)
         _roughen(p2, s2, rng)
         # warm start: during the first seconds, re-seed a share around each gyro's dominant direction
@@ -328,6 +402,24 @@ def axis_step(
         sc[S_RESAMPLES] += 1.0
         events |= EV_RESAMPLED
         iterations = 8
+
+    if cfg[C_GN_ON] != 0.0 and model != THESIS:
+        # remember the sample for the refinement window
+        pos = int(sc[S_BUF_POS])
+        for k in range(3):
+            buf[pos, B_G1 + k] = g1[k]
+            buf[pos, B_G2 + k] = g2[k]
+        buf[pos, B_W] = 1.0 / math.sqrt(var)
+        sc[S_BUF_POS] = (pos + 1) % buf.shape[0]
+        sc[S_BUF_N] = min(sc[S_BUF_N] + 1.0, buf.shape[0])
+        sc[S_SINCE_GN] += 1.0
+        # only to find the axis (start, re-initialisation, lost convergence): once the cloud is tight,
+        # the filter's long memory beats a 2-3 s window, whose optimum follows its own model errors
+        searching = sc[S_CONVERGED] == 0.0 or sc[S_T_MOTION] < cfg[C_WARM_WINDOW]
+        if searching and sc[S_SINCE_GN] >= cfg[C_GN_EVERY] and sc[S_BUF_N] >= cfg[C_GN_MIN]:
+            sc[S_SINCE_GN] = 0.0
+            if _refine_move(cfg, sc, p1, p2, logw, w, est, m1, m2, dir1, dir2, buf, rng):
+                iterations = 8
 
     sc[S_SPREAD1] = principal_axis(p1, w, est[0], iterations)
     sc[S_SPREAD2] = principal_axis(p2, w, est[1], iterations)

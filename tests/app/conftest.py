@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import warnings
 from collections.abc import Iterator
 from pathlib import Path
@@ -20,9 +21,14 @@ from app.main import create_app
 from pipeline.recording import Recording
 from pipeline.simulate import SimParams, simulate
 
+ADMIN_USER = "admin"
+ADMIN_PASSWORD = "admin-password-for-tests"
+
 
 def make_settings(tmp_path: Path, **overrides: object) -> Settings:
     values: dict[str, object] = {
+        "admin_user": ADMIN_USER,
+        "admin_password": ADMIN_PASSWORD,
         "data_dir": tmp_path / "data",
         "database_url": "",
         "default_source": "none",
@@ -39,8 +45,38 @@ def settings(tmp_path: Path) -> Settings:
     return make_settings(tmp_path)
 
 
+def login(client: TestClient, username: str = ADMIN_USER, password: str = ADMIN_PASSWORD) -> dict[str, str]:
+    """Log in; returns the Authorization header of the new bearer token (the cookies are cleared, so a
+    client using these headers is a plain API client: no CSRF token needed)."""
+    r = client.post("/api/auth/login", json={"username": username, "password": password})
+    assert r.status_code == 200, r.text
+    client.cookies.clear()
+    return {"Authorization": f"Bearer {r.json()['access_token']}"}
+
+
+def add_user(admin: TestClient, username: str, password: str = "clinician-password", **kw: object) -> None:
+    r = admin.post("/api/users", json={"username": username, "password": password, **kw})
+    assert r.status_code == 201, r.text
+
+
+@contextlib.contextmanager
+def authed_client(settings: Settings) -> Iterator[TestClient]:
+    """A TestClient on a fresh app, signed in as the admin with a bearer token."""
+    with TestClient(create_app(settings)) as c:
+        c.headers.update(login(c))
+        yield c
+
+
 @pytest.fixture
 def client(settings: Settings) -> Iterator[TestClient]:
+    """Signed in as the admin (bearer token)."""
+    with authed_client(settings) as c:
+        yield c
+
+
+@pytest.fixture
+def anon(settings: Settings) -> Iterator[TestClient]:
+    """Not signed in."""
     with TestClient(create_app(settings)) as c:
         yield c
 

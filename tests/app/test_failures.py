@@ -10,15 +10,13 @@ import threading
 import time
 from pathlib import Path
 
-from fastapi.testclient import TestClient
 from sqlmodel import Session
 
 from app import crud
-from app.main import create_app
 from app.models import KneeSession
 from app.services.serial_protocol import format_line
 from app.services.sources import SerialSource
-from tests.app.conftest import make_settings
+from tests.app.conftest import authed_client, make_settings
 from tests.app.test_serial_protocol import ROW
 
 
@@ -31,7 +29,7 @@ def _wait(pred, timeout_s: float = 60.0) -> None:  # type: ignore[no-untyped-def
 
 def test_killed_host_process_fails_only_its_sessions(tmp_path: Path) -> None:
     settings = make_settings(tmp_path, worker_processes=2)
-    with TestClient(create_app(settings)) as c:
+    with authed_client(settings) as c:
         a = c.post("/api/sessions?start=true", json={"source": {"kind": "simulator"}}).json()["id"]
         b = c.post("/api/sessions?start=true", json={"source": {"kind": "simulator"}}).json()["id"]
         manager = c.app.state.manager  # type: ignore[attr-defined]
@@ -53,7 +51,7 @@ def test_killed_host_process_fails_only_its_sessions(tmp_path: Path) -> None:
 
 def test_source_that_cannot_start_fails_with_reason(tmp_path: Path) -> None:
     settings = make_settings(tmp_path)
-    with TestClient(create_app(settings)) as c:
+    with authed_client(settings) as c:
         ok = c.post("/api/sessions?start=true", json={"source": {"kind": "simulator"}}).json()["id"]
         csv = tmp_path / "gone.csv"
         # A replay whose file vanished between upload and start (stored directly, as the upload route does).

@@ -8,7 +8,6 @@ import time
 import tty
 from pathlib import Path
 
-import httpx
 import numpy as np
 
 from app.services.serial_protocol import format_line
@@ -59,7 +58,7 @@ def test_serial_session_over_a_pty_counts_and_skips_bad_lines(tmp_path: Path) ->
     try:
         with (
             run_server(tmp_path, worker_processes=1) as srv,
-            httpx.Client(base_url=srv.base, timeout=30) as c,
+            srv.client() as c,
         ):
             r = c.post(
                 "/api/sessions?start=true",

@@ -5,7 +5,6 @@ from __future__ import annotations
 import asyncio
 import time
 
-import httpx
 import numpy as np
 import orjson
 import websockets
@@ -41,13 +40,13 @@ async def _collect(
 
 
 def test_binary_viewer_gets_at_least_95_percent_of_a_100hz_session(live_server: LiveServer) -> None:
-    with httpx.Client(base_url=live_server.base, timeout=30) as c:
+    with live_server.client() as c:
         sid = c.post("/api/sessions", json={"exercise": "squats", "source": {"kind": "simulator"}}).json()[
             "id"
         ]
 
         async def run() -> tuple[list[np.ndarray], list[dict], list[bytes]]:
-            task = asyncio.create_task(_collect(f"{live_server.ws_base}/ws/sessions/{sid}", until_index=399))
+            task = asyncio.create_task(_collect(live_server.ws(f"/ws/sessions/{sid}"), until_index=399))
             await asyncio.sleep(0.3)  # subscribed before the first sample exists
             r = await asyncio.to_thread(c.post, f"/api/sessions/{sid}/start")
             assert r.status_code == 200, r.text
@@ -75,14 +74,14 @@ def test_binary_viewer_gets_at_least_95_percent_of_a_100hz_session(live_server: 
 
 
 def test_json_viewer_and_zero_pose_control(live_server: LiveServer) -> None:
-    with httpx.Client(base_url=live_server.base, timeout=30) as c:
+    with live_server.client() as c:
         sid = c.post(
             "/api/sessions?start=true", json={"exercise": "squats", "source": {"kind": "simulator"}}
         ).json()["id"]
 
         async def run() -> tuple[list[dict], dict]:
             got: list[dict] = []
-            async with websockets.connect(f"{live_server.ws_base}/ws/sessions/{sid}?format=json") as ws:
+            async with websockets.connect(live_server.ws(f"/ws/sessions/{sid}?format=json")) as ws:
                 n_angles = n_particles = 0
                 while n_angles < 150 or n_particles < 1:
                     got.append(orjson.loads(await asyncio.wait_for(ws.recv(), timeout=10)))
@@ -114,7 +113,7 @@ def test_json_viewer_and_zero_pose_control(live_server: LiveServer) -> None:
 
 def test_unknown_session_websocket_closes_with_4404(live_server: LiveServer) -> None:
     async def run() -> tuple[dict, int | None]:
-        async with websockets.connect(f"{live_server.ws_base}/ws/sessions/999999") as ws:
+        async with websockets.connect(live_server.ws("/ws/sessions/999999")) as ws:
             first = orjson.loads(await ws.recv())
             try:
                 await asyncio.wait_for(ws.recv(), timeout=5)

@@ -10,14 +10,16 @@ from fastapi import APIRouter, HTTPException, Query, status
 from fastapi.responses import StreamingResponse
 
 from app import crud
-from app.api.deps import DbDep, EngineDep, ManagerDep, SessionRowDep, SettingsDep
+from app.api.deps import AuditDep, CurrentUser, DbDep, EngineDep, ManagerDep, SessionRowDep, SettingsDep
 from app.models import (
+    MAX_ID,
     ErrorBody,
     KneeSession,
     SessionCreate,
     SessionEventPublic,
     SessionPublic,
     SessionStatus,
+    User,
     ZeroPoseResult,
 )
 from app.services import export
@@ -40,11 +42,21 @@ def to_public(row: KneeSession, manager: SessionManager) -> SessionPublic:
 
 
 def create_row(
-    db: DbDep, data: SessionCreate, *, source: dict[str, Any] | None = None, has_mag: bool = False
+    db: DbDep,
+    data: SessionCreate,
+    *,
+    user: User,
+    source: dict[str, Any] | None = None,
+    has_mag: bool = False,
 ) -> KneeSession:
-    """Validate a session request (subject exists, pipeline params) and store it as 'created'."""
-    if data.subject_id is not None and crud.get_subject(db, data.subject_id) is None:
-        raise HTTPException(status_code=422, detail=f"subject_id {data.subject_id} does not exist")
+    """Validate a session request (subject exists and is the user's, pipeline params) and store it as
+    'created', owned by the subject's clinician (or by the user when there is no subject)."""
+    owner_id = user.id
+    if data.subject_id is not None:
+        subject = crud.get_subject(db, data.subject_id)
+        if subject is None or not (user.is_admin or subject.owner_id == user.id):
+            raise HTTPException(status_code=422, detail=f"subject_id {data.subject_id} does not exist")
+        owner_id = subject.owner_id if subject.owner_id is not None else user.id
     try:
         build_params(data.params)
     except ValueError as err:
@@ -52,6 +64,7 @@ def create_row(
     src = source if source is not None else data.source.model_dump()
     row = KneeSession(
         subject_id=data.subject_id,
+        owner_id=owner_id,
         exercise=data.exercise,
         placement=data.placement,
         notes=data.notes,
@@ -82,10 +95,11 @@ def create_session(
     data: SessionCreate,
     db: DbDep,
     manager: ManagerDep,
+    user: CurrentUser,
     start: bool = Query(False, description="Start the worker at once."),
 ) -> SessionPublic:
     """Create a session, e.g. ``{"exercise": "squats", "source": {"kind": "simulator"}}``."""
-    row = create_row(db, data)
+    row = create_row(db, data, user=user)
     if start:
         start_row(row, manager)
         db.refresh(row)
@@ -96,14 +110,20 @@ def create_session(
 def list_sessions(
     db: DbDep,
     manager: ManagerDep,
+    user: CurrentUser,
     status_: Annotated[SessionStatus | None, Query(alias="status")] = None,
-    subject_id: int | None = None,
-    offset: int = Query(0, ge=0),
+    subject_id: int | None = Query(None, ge=1, le=MAX_ID),
+    offset: int = Query(0, ge=0, le=MAX_ID),
     limit: int = Query(100, ge=1, le=1000),
 ) -> list[SessionPublic]:
-    """Newest first."""
+    """Newest first; a clinician sees their own sessions only, an admin all."""
     rows = crud.list_sessions(
-        db, status=status_.value if status_ else None, subject_id=subject_id, offset=offset, limit=limit
+        db,
+        status=status_.value if status_ else None,
+        subject_id=subject_id,
+        owner_id=None if user.is_admin else user.id,
+        offset=offset,
+        limit=limit,
     )
     return [to_public(r, manager) for r in rows]
 
@@ -154,8 +174,9 @@ def list_events(row: SessionRowDep, db: DbDep) -> list[SessionEventPublic]:
     response_class=StreamingResponse,
     responses={200: {"content": {"text/csv": {}}}, **ERRORS},
 )
-def export_csv(row: SessionRowDep, engine: EngineDep) -> StreamingResponse:
+def export_csv(row: SessionRowDep, engine: EngineDep, audit: AuditDep) -> StreamingResponse:
     """The raw samples in the recording CSV format plus ``angle_deg`` and ``axis_spread_deg``, streamed."""
+    audit("export.csv", session_id=row.id, n_samples=row.n_samples, subject_id=row.subject_id)
     return StreamingResponse(
         export.iter_csv(engine, row.id or 0, has_mag=row.has_mag),
         media_type="text/csv",
@@ -168,8 +189,9 @@ def export_csv(row: SessionRowDep, engine: EngineDep) -> StreamingResponse:
     response_class=StreamingResponse,
     responses={200: {"content": {"application/json": {}}}, **ERRORS},
 )
-def export_json(row: SessionRowDep, engine: EngineDep) -> StreamingResponse:
+def export_json(row: SessionRowDep, engine: EngineDep, audit: AuditDep) -> StreamingResponse:
     """Session row, events and the angle series ``[t, angle_deg, axis_spread_deg]``, streamed."""
+    audit("export.json", session_id=row.id, n_samples=row.n_samples, subject_id=row.subject_id)
     return StreamingResponse(
         export.iter_json(engine, row.id or 0),
         media_type="application/json",
@@ -183,6 +205,7 @@ def delete_session(
     db: DbDep,
     manager: ManagerDep,
     settings: SettingsDep,
+    audit: AuditDep,
     confirm: bool = Query(False, description="Must be true: samples, angles and events are deleted."),
 ) -> None:
     """Delete a session with all its data. Refused while running; needs ``?confirm=true``."""
@@ -197,6 +220,7 @@ def delete_session(
             "repeat with ?confirm=true",
         )
     crud.delete_session(db, sid)
+    audit("session.delete", session_id=sid, n_samples=row.n_samples, subject_id=row.subject_id)
     path = row.source.get("path") if row.source_kind == "replay" else None
     if path:
         p = Path(path).resolve()

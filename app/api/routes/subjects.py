@@ -8,7 +8,7 @@ from typing import Any
 from fastapi import APIRouter, HTTPException, Query, status
 
 from app import crud
-from app.api.deps import DbDep, SubjectRowDep
+from app.api.deps import AuditDep, CurrentUser, DbDep, SubjectRowDep
 from app.models import ErrorBody, Subject, SubjectCreate, SubjectPublic, SubjectUpdate
 
 router = APIRouter(prefix="/api/subjects", tags=["subjects"])
@@ -16,18 +16,23 @@ ERRORS: dict[int | str, dict[str, Any]] = {404: {"model": ErrorBody}, 409: {"mod
 
 
 @router.post("", status_code=status.HTTP_201_CREATED, response_model=SubjectPublic, responses=ERRORS)
-def create_subject(data: SubjectCreate, db: DbDep) -> Subject:
+def create_subject(data: SubjectCreate, db: DbDep, user: CurrentUser) -> Subject:
+    """A new subject, owned by the clinician creating it."""
     try:
-        return crud.create_subject(db, data)
+        return crud.create_subject(db, data, owner_id=user.id)
     except crud.ConflictError as err:
         raise HTTPException(status_code=409, detail=str(err)) from err
 
 
 @router.get("", response_model=list[SubjectPublic])
 def list_subjects(
-    db: DbDep, offset: int = Query(0, ge=0), limit: int = Query(100, ge=1, le=1000)
+    db: DbDep,
+    user: CurrentUser,
+    offset: int = Query(0, ge=0, le=2**31 - 1),
+    limit: int = Query(100, ge=1, le=1000),
 ) -> Sequence[Subject]:
-    return crud.list_subjects(db, offset=offset, limit=limit)
+    """A clinician's own subjects; an admin sees all."""
+    return crud.list_subjects(db, owner_id=None if user.is_admin else user.id, offset=offset, limit=limit)
 
 
 @router.get("/{subject_id}", response_model=SubjectPublic, responses=ERRORS)
@@ -47,6 +52,7 @@ def update_subject(subject: SubjectRowDep, data: SubjectUpdate, db: DbDep) -> Su
 def delete_subject(
     subject: SubjectRowDep,
     db: DbDep,
+    audit: AuditDep,
     confirm: bool = Query(False, description="Must be true: the delete cannot be undone."),
 ) -> None:
     """Delete a subject; its sessions are kept and lose their subject link. Needs ``?confirm=true``."""
@@ -57,4 +63,6 @@ def delete_subject(
             detail=f"deleting subject {subject.id} ({subject.code!r}) unlinks {n} session(s); "
             "repeat with ?confirm=true",
         )
+    sid = subject.id
     crud.delete_subject(db, subject)
+    audit("subject.delete", subject_id=sid)

@@ -3,7 +3,11 @@
 Binary by default (layouts in docs/websocket.md and ``app.services.wire``), ``?format=json`` for JSON
 text messages. Each viewer has its own bounded drop-oldest queue (``KNEE_VIEWER_QUEUE_LEN`` messages).
 Client → server: ``{"type": "zero_pose"}`` (answered by ``{"type": "zero_pose", "ok": ...}``) and
-``{"type": "ping"}`` (answered by ``{"type": "pong"}``).
+``{"type": "ping"}`` (answered by ``{"type": "pong"}``). A share-link viewer may only ping.
+
+Sign-in (``app.api.deps.authorize``): the session cookie, ``?token=<access_token>`` or ``?share=<token>``;
+without one the handshake is refused (HTTP 403). Every ``RECHECK_S`` the login or share link is checked
+again, so logout, revocation and expiry close an open stream (code 4401).
 """
 
 from __future__ import annotations
@@ -13,16 +17,19 @@ import contextlib
 from typing import Any, Literal
 
 import orjson
-from fastapi import APIRouter, Query, WebSocket, WebSocketDisconnect
+from fastapi import APIRouter, Path, Query, WebSocket, WebSocketDisconnect
 from sqlmodel import Session
 from starlette.concurrency import run_in_threadpool
 
 from app import crud
+from app.api.deps import Principal, PrincipalDep
+from app.models import MAX_ID
 from app.services import wire
 from app.services.hub import Hub, TextMessage, Viewer
 from app.services.sessions import SessionError, SessionManager
 
 router = APIRouter(tags=["websocket"])
+RECHECK_S = 5.0
 
 
 def _session_status(ws: WebSocket, session_id: int) -> dict[str, Any] | None:
@@ -56,7 +63,9 @@ async def _sender(ws: WebSocket, viewer: Viewer, binary: bool) -> None:
                 await ws.send_text(text)
 
 
-async def _control(ws: WebSocket, manager: SessionManager, session_id: int, text: str) -> dict[str, Any]:
+async def _control(
+    manager: SessionManager, principal: Principal, session_id: int, text: str
+) -> dict[str, Any]:
     try:
         msg = orjson.loads(text)
     except orjson.JSONDecodeError as err:
@@ -64,6 +73,8 @@ async def _control(ws: WebSocket, manager: SessionManager, session_id: int, text
     kind = msg.get("type") if isinstance(msg, dict) else None
     if kind == "ping":
         return {"type": "pong"}
+    if kind == "zero_pose" and principal.share is not None:
+        return {"type": "zero_pose", "ok": False, "detail": "a share link can only watch (no control)"}
     if kind == "zero_pose":
         try:
             bias = await asyncio.wait_for(asyncio.wrap_future(manager.zero_pose(session_id)), timeout=5.0)
@@ -78,7 +89,10 @@ async def _control(ws: WebSocket, manager: SessionManager, session_id: int, text
 
 @router.websocket("/ws/sessions/{session_id}")
 async def session_stream(
-    ws: WebSocket, session_id: int, format: Literal["binary", "json"] = Query("binary")
+    ws: WebSocket,
+    principal: PrincipalDep,
+    session_id: int = Path(ge=1, le=MAX_ID),
+    format: Literal["binary", "json"] = Query("binary"),
 ) -> None:
     hub: Hub = ws.app.state.hub
     manager: SessionManager = ws.app.state.manager
@@ -93,8 +107,14 @@ async def session_stream(
     try:
         await ws.send_text(wire.json_text({**status, "format": format}))
         while True:
-            text = await ws.receive_text()
-            reply = await _control(ws, manager, session_id, text)
+            try:
+                text = await asyncio.wait_for(ws.receive_text(), timeout=RECHECK_S)
+            except TimeoutError:
+                if not await run_in_threadpool(principal.still_valid, ws.app.state.engine):
+                    await ws.close(code=4401, reason="signed out, or the share link was revoked or expired")
+                    break
+                continue
+            reply = await _control(manager, principal, session_id, text)
             viewer.put(TextMessage(reply))
     except (WebSocketDisconnect, RuntimeError):
         pass
