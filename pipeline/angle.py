@@ -52,7 +52,7 @@ N_KCFG = 14
 A_T = 0  # s since the first sample
 A_HC_C = 1  # low-passed weighted cos 2δ
 A_HC_S = 2  # low-passed weighted sin 2δ
-A_DELTA = 3  # rad, principal value of δ (mod π)
+A_DELTA = 3  # rad, δ (known mod π), unwrapped to stay continuous
 A_BRANCH = 4  # 0 or 1 (δ + branch·π)
 A_E0 = 5  # branch residual EMAs
 A_E1 = 6
@@ -349,7 +349,11 @@ def heading_and_branch(
         a = min(1.0, dt / tau)
         st[A_HC_C] += a * (wgt * math.cos(d2) - st[A_HC_C])
         st[A_HC_S] += a * (wgt * math.sin(d2) - st[A_HC_S])
-        st[A_DELTA] = 0.5 * math.atan2(st[A_HC_S], st[A_HC_C])
+        # δ is only known modulo π; keep it continuous (unwrapped) so crossing ±90° never flips the
+        # branch, and with it j2's sign, by itself
+        principal = 0.5 * math.atan2(st[A_HC_S], st[A_HC_C])
+        step = (principal - st[A_DELTA] + 0.5 * math.pi) % math.pi - 0.5 * math.pi
+        st[A_DELTA] += step
     events = 0
     if moving:
         _matvec(r1, g1, u1)
