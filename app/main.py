@@ -14,7 +14,7 @@ from contextlib import asynccontextmanager
 
 from fastapi import FastAPI, HTTPException, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import HTMLResponse, JSONResponse
+from fastapi.responses import FileResponse, HTMLResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 from sqlalchemy.engine import Engine
 from sqlmodel import Session
@@ -22,6 +22,7 @@ from starlette.concurrency import run_in_threadpool
 
 from app import crud
 from app.api.main import api_router
+from app.api.routes import viser_proxy
 from app.core.config import Settings, get_settings
 from app.core.db import make_engine
 from app.core.migrations import upgrade_to_head
@@ -30,6 +31,7 @@ from app.models import KneeSession, SimulatorSourceSpec
 from app.services import accounts
 from app.services.hub import Hub
 from app.services.sessions import SessionManager
+from app.services.viewer import SceneManager
 
 log = logging.getLogger("app")
 
@@ -68,6 +70,7 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         engine=engine, hub=hub, loop=asyncio.get_running_loop(), worker_processes=settings.worker_processes
     )
     app.state.engine, app.state.hub, app.state.manager = engine, hub, manager
+    app.state.scenes = SceneManager(hub, is_live=manager.is_live, queue_len=settings.viewer_queue_len)
     try:
         if settings.default_source == "simulator":
             sid = await run_in_threadpool(_start_demo, manager, engine, settings.demo_exercise)
@@ -76,6 +79,7 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
             )
         yield
     finally:
+        await app.state.scenes.close()
         await run_in_threadpool(manager.shutdown)
         engine.dispose()
 
@@ -145,7 +149,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(HTTPException, _http_error)
     app.add_exception_handler(Exception, _unexpected)
     app.include_router(api_router)
+    app.include_router(viser_proxy.router)
     index = settings.frontend_dir / "index.html"
+    session_page = settings.frontend_dir / "session.html"
+    if session_page.is_file():
+
+        async def _session_page(session_id: int) -> FileResponse:
+            return FileResponse(session_page, media_type="text/html")
+
+        app.add_api_route("/sessions/{session_id}", _session_page, include_in_schema=False)
     if index.is_file():
         app.mount("/", StaticFiles(directory=settings.frontend_dir, html=True), name="frontend")
     else:
