@@ -113,10 +113,13 @@ class SerialSource:
 
     ``url`` is anything ``serial.serial_for_url`` opens: ``/dev/ttyUSB0``, ``socket://host:port``,
     ``loop://``. Read errors close the port; it is reopened with a back-off of 0.2 s doubling to 5 s.
+    Events: ``source_lost``/``source_regained`` (port), ``source_silent``/``source_resumed`` (connected
+    but no valid sample for ``SILENT_S``), and the parser's ``gap``/``time_reset``.
     """
 
     RETRY_MIN_S = 0.2
     RETRY_MAX_S = 5.0
+    SILENT_S = 1.0
 
     def __init__(self, url: str, *, baudrate: int = 115200, max_buffer: int = 10_000) -> None:
         self.kind = "serial"
@@ -127,7 +130,14 @@ class SerialSource:
         self._events: deque[tuple[str, dict[str, Any]]] = deque(maxlen=1000)
         self._lock = threading.Lock()
         self._stop = threading.Event()
-        self._stats = {"connects": 0, "disconnects": 0, "open_failures": 0, "bytes": 0, "overflow": 0}
+        self._stats = {
+            "connects": 0,
+            "disconnects": 0,
+            "open_failures": 0,
+            "bytes": 0,
+            "overflow": 0,
+            "silences": 0,
+        }
         self._connected = False
         self._last_error = ""
         self._port: serial.SerialBase | None = None
@@ -154,6 +164,7 @@ class SerialSource:
 
     def drain_events(self) -> list[tuple[str, dict[str, Any]]]:
         with self._lock:
+            self._events.extend((k, dict(d, url=self.url)) for k, d in self._parser.drain_events())
             out = list(self._events)
             self._events.clear()
             return out
@@ -204,7 +215,15 @@ class SerialSource:
             self._connected = False
 
     def _read_until_error(self, port: serial.SerialBase) -> None:
+        last_sample = time.monotonic()
+        silent = False
         while not self._stop.is_set():
+            if not silent and time.monotonic() - last_sample > self.SILENT_S:
+                # Connected, but no valid sample: a sensor or the bridge went quiet (or sends only junk).
+                silent = True
+                with self._lock:
+                    self._stats["silences"] += 1
+                self._event("source_silent", url=self.url, silent_s=self.SILENT_S)
             try:
                 data = port.read(max(1, min(port.in_waiting, 65536)))
             except (serial.SerialException, OSError, TypeError) as err:
@@ -224,3 +243,8 @@ class SerialSource:
                 if len(self._buf) + len(samples) > (self._buf.maxlen or 0):
                     self._stats["overflow"] += len(self._buf) + len(samples) - (self._buf.maxlen or 0)
                 self._buf.extend((now, s) for s in samples)
+            if samples:
+                last_sample = time.monotonic()
+                if silent:
+                    silent = False
+                    self._event("source_resumed", url=self.url)
