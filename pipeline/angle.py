@@ -77,13 +77,15 @@ A_T_CONV = 24  # s since the axis converged (0 while not converged)
 A_MAG_T = 25  # time of the last sample with both magnetometers (-inf: none)
 A_ANCHOR = 26  # rad added to the angle to keep it continuous over an axis re-initialisation
 A_ANCHOR_PENDING = 27  # 1: re-anchor at the next convergence
-A_BMIN_CUR = 28  # minimum output angle (rad) in the current / previous 5 s block (converged samples)
-A_BMIN_PREV = 29
-A_BLOCK_T0 = 30
-A_PRE_MIN = 31  # minimum flexion in the ~5-10 s before an axis re-initialisation (rad; inf: unknown)
-A_WIN_LEFT = 32  # s left in the window that re-anchors the minimum after re-convergence
-A_WIN_MIN = 33
-N_ASTATE = 34
+A_BLOCK_T0 = 28  # start of the current 1 s block of the minimum-flexion ring
+A_RING_POS = 29
+A_PRE_MIN = 30  # minimum flexion in the ~10 s before an axis re-initialisation (rad; inf: unknown)
+A_WIN_LEFT = 31  # s left in the window that re-anchors the minimum after re-convergence
+A_WIN_MIN = 32
+A_RING = 33  # 12 slots: minimum output angle (rad) of each of the last 1 s blocks (converged samples)
+N_RING = 12
+RING_SKIP = 3  # blocks before a re-initialisation left out: a slip corrupts the angle before it is seen
+N_ASTATE = A_RING + N_RING
 
 # quaternion rows in the (6, 4) array `zq`
 ZQ1 = 0  # zero pose q1, q2
@@ -141,7 +143,8 @@ def new_angle_state() -> tuple[FloatArray, FloatArray]:
     st[A_FLEX] = 1.0
     st[A_PREV_T] = math.nan
     st[A_MAG_T] = -math.inf
-    st[A_BMIN_CUR] = st[A_BMIN_PREV] = st[A_PRE_MIN] = st[A_WIN_MIN] = math.inf
+    st[A_PRE_MIN] = st[A_WIN_MIN] = math.inf
+    st[A_RING : A_RING + N_RING] = math.inf
     zq = np.zeros((6, 4))
     zq[ZQ1, 0] = zq[ZQ2, 0] = 1.0
     return st, zq
@@ -446,7 +449,7 @@ def angle_step(
                 st[A_FLEX] = f
                 events |= EV_BRANCH
     f = st[A_FLEX]
-    if st[A_ANCHOR_PENDING] != 0.0 and converged:
+    if st[A_ANCHOR_PENDING] != 0.0 and converged and spread_rad < 0.4 * cfg[K_CONV_HINT]:
         # the axis re-converged after a re-initialisation (sensor slipped): the zero pose was taken
         # with the old mounting. Continue from the gyro-integrated angle for now, then (below) shift
         # the zero so the extended-knee minimum matches the one before the slip.
@@ -474,12 +477,14 @@ def angle_step(
         if st[A_ANCHOR_PENDING] != 0.0:
             gain = 0.0  # re-converging: gyro only
         st[A_ALPHA] = pred + gain * _wrap(target - pred)
+    if st[A_T] - st[A_BLOCK_T0] >= 1.0:
+        st[A_BLOCK_T0] = st[A_T]
+        pos = (int(st[A_RING_POS]) + 1) % N_RING
+        st[A_RING_POS] = pos
+        st[A_RING + pos] = math.inf
     if converged and st[A_ANCHOR_PENDING] == 0.0 and st[A_WIN_LEFT] <= 0.0:
-        if st[A_T] - st[A_BLOCK_T0] > 5.0:
-            st[A_BMIN_PREV] = st[A_BMIN_CUR]
-            st[A_BMIN_CUR] = math.inf
-            st[A_BLOCK_T0] = st[A_T]
-        st[A_BMIN_CUR] = min(st[A_BMIN_CUR], st[A_ALPHA])
+        slot = A_RING + int(st[A_RING_POS])
+        st[slot] = min(st[slot], st[A_ALPHA])
     st[A_BIAS] = -math.degrees(f * alpha_0)
     return events
 
@@ -488,6 +493,10 @@ def angle_step(
 def note_reinitialisation(st: FloatArray) -> None:
     """The axis filter re-initialised: keep the recent minimum flexion, re-anchor after re-convergence."""
     st[A_ANCHOR_PENDING] = 1.0
-    st[A_PRE_MIN] = min(st[A_BMIN_CUR], st[A_BMIN_PREV])
-    st[A_BMIN_CUR] = st[A_BMIN_PREV] = math.inf
+    pos = int(st[A_RING_POS])
+    pre = math.inf
+    for back in range(RING_SKIP, N_RING):
+        pre = min(pre, st[A_RING + (pos - back) % N_RING])
+    st[A_PRE_MIN] = pre
+    st[A_RING : A_RING + N_RING] = math.inf
     st[A_WIN_LEFT] = 0.0

@@ -65,7 +65,8 @@ C_GN_MIN = 23
 C_GN_FRAC = 24
 C_GN_ITERS = 25
 C_GN_ON = 26
-N_CFG = 27
+C_DIV_RATIO = 27
+N_CFG = 28
 
 # --- indices into the float64 scalar state array ---
 S_T_MOTION = 0  # s of informative motion since (re)initialisation
@@ -84,7 +85,9 @@ S_SINCE_GN = 12  # informative samples since the last refinement
 S_GN_MOVES = 13  # refinements that moved particles
 S_RATE1 = 14  # decaying mean square gyro rate of each sensor, rad²/s² (τ = 1 s)
 S_RATE2 = 15
-N_STATE = 16
+S_DIV_BASE = 16  # slow EMA (τ = 20 s) of the same statistic: what this recording's model error looks like
+S_DIV_BASE_W = 17  # weight of that EMA so far (bias correction while it fills up)
+N_STATE = 18
 
 # --- event bits returned by axis_step ---
 EV_REINIT = 1
@@ -113,7 +116,8 @@ class AxisParams:
     roughening_k: float = 0.5
     roughening_min_deg: float = 0.2
     roughening_max_deg: float = 15.0
-    divergence_threshold: float = 25.0  # best residual / σ, squared, sustained
+    divergence_threshold: float = 4.0  # best residual / σ, squared, sustained (1.5 s) ...
+    divergence_ratio: float = 4.0  # ... and that many times its own 20 s baseline
     divergence_tau_s: float = 1.5
     divergence_min_motion_s: float = 4.0
     warm_fraction: float = 0.25
@@ -156,6 +160,7 @@ class AxisParams:
         c[C_ROUGH_MIN] = math.radians(self.roughening_min_deg)
         c[C_ROUGH_MAX] = math.radians(self.roughening_max_deg)
         c[C_DIV_THRESH] = self.divergence_threshold
+        c[C_DIV_RATIO] = self.divergence_ratio
         c[C_DIV_TAU] = self.divergence_tau_s
         c[C_DIV_MIN_MOTION] = self.divergence_min_motion_s
         c[C_WARM_FRAC] = self.warm_fraction
@@ -236,6 +241,8 @@ def initialise(
         w[i] = 1.0 / n
     sc[S_T_MOTION] = 0.0
     sc[S_DIV] = 0.0
+    sc[S_DIV_BASE] = 0.0
+    sc[S_DIV_BASE_W] = 0.0
     sc[S_CONVERGED] = 0.0
     sc[S_BUF_N] = 0.0  # the window holds samples from before a slip: forget them too
     sc[S_BUF_POS] = 0.0
@@ -357,7 +364,17 @@ def axis_step(
     sc[S_LAST_BEST] = r
     a_div = min(1.0, dt / cfg[C_DIV_TAU])
     sc[S_DIV] += a_div * (r - sc[S_DIV])
-    if sc[S_T_MOTION] > cfg[C_DIV_MIN_MOTION] and sc[S_DIV] > cfg[C_DIV_THRESH]:
+    # a slip is a sudden change: compare with this recording's own level of model error (soft tissue,
+    # a non-ideal hinge), so a steadily imperfect knee is not mistaken for a slipped sensor
+    a_base = min(1.0, dt / 20.0)
+    sc[S_DIV_BASE] += a_base * (r - sc[S_DIV_BASE])
+    sc[S_DIV_BASE_W] += a_base * (1.0 - sc[S_DIV_BASE_W])
+    baseline = sc[S_DIV_BASE] / sc[S_DIV_BASE_W]
+    if (
+        sc[S_T_MOTION] > cfg[C_DIV_MIN_MOTION]
+        and sc[S_DIV] > cfg[C_DIV_THRESH]
+        and sc[S_DIV] > cfg[C_DIV_RATIO] * baseline
+    ):
         initialise(p1, p2, logw, w, est, sc, rng)
         sc[S_REINITS] += 1.0
         return EV_REINIT
