@@ -85,7 +85,9 @@ A_WIN_MIN = 32
 A_RING = 33  # 12 slots: minimum output angle (rad) of each of the last 1 s blocks (converged samples)
 N_RING = 12
 RING_SKIP = 3  # blocks before a re-initialisation left out: a slip corrupts the angle before it is seen
-N_ASTATE = A_RING + N_RING
+A_LOCK_POS = A_RING + N_RING  # excursions seen with a tight axis cloud: only these may lock f
+A_LOCK_NEG = A_LOCK_POS + 1
+N_ASTATE = A_LOCK_NEG + 1
 
 # quaternion rows in the (6, 4) array `zq`
 ZQ1 = 0  # zero pose q1, q2
@@ -323,6 +325,8 @@ def track_zero_pose(
         st[A_ALPHA_INIT] = 0.0
         st[A_FLEX_POS] = 0.0
         st[A_FLEX_NEG] = 0.0
+        st[A_LOCK_POS] = 0.0
+        st[A_LOCK_NEG] = 0.0
         st[A_ANCHOR] = 0.0
         st[A_ANCHOR_PENDING] = 0.0
     return events
@@ -434,7 +438,6 @@ def angle_step(
         if st[A_FLEX_LOCKED] == 0.0:
             # decide once, on decisive evidence only: a symmetric motion never flips the sign
             big = max(st[A_FLEX_POS], st[A_FLEX_NEG])
-            small = min(st[A_FLEX_POS], st[A_FLEX_NEG])
             # until then follow the larger excursion (with hysteresis), so the output already has
             # the sign it will keep once locked
             f = st[A_FLEX]
@@ -442,9 +445,16 @@ def angle_step(
                 f = -1.0
             elif big > math.radians(5.0) and (f < 0.0 and st[A_FLEX_POS] > 1.3 * st[A_FLEX_NEG]):
                 f = 1.0
-            if big > cfg[K_FLEX_LOCK] and small < 0.5 * big:
+            # the lock itself only on excursions measured with a tight cloud (an early, wrong axis
+            # can mirror the angle and must not decide the sign for good)
+            if spread_rad < 8.0 * cfg[K_CONV_HINT]:
+                st[A_LOCK_POS] = max(st[A_LOCK_POS], meas)
+                st[A_LOCK_NEG] = max(st[A_LOCK_NEG], -meas)
+            big_l = max(st[A_LOCK_POS], st[A_LOCK_NEG])
+            small_l = min(st[A_LOCK_POS], st[A_LOCK_NEG])
+            if big_l > cfg[K_FLEX_LOCK] and small_l < 0.5 * big_l:
                 st[A_FLEX_LOCKED] = 1.0
-                f = 1.0 if st[A_FLEX_POS] >= st[A_FLEX_NEG] else -1.0
+                f = 1.0 if st[A_LOCK_POS] >= st[A_LOCK_NEG] else -1.0
             if f != st[A_FLEX]:
                 st[A_FLEX] = f
                 events |= EV_BRANCH

@@ -66,7 +66,9 @@ C_GN_FRAC = 24
 C_GN_ITERS = 25
 C_GN_ON = 26
 C_DIV_RATIO = 27
-N_CFG = 28
+C_PLANAR_DOM = 28
+C_PLANAR_GAIN = 29
+N_CFG = 30
 
 # --- indices into the float64 scalar state array ---
 S_T_MOTION = 0  # s of informative motion since (re)initialisation
@@ -134,6 +136,11 @@ class AxisParams:
     refine_min_samples: int = 50
     refine_fraction: float = 0.2  # share of particles moved to the refined axes
     refine_iterations: int = 6
+    # planar motion (squats): when a gyro turns about one direction only (dominance of its second
+    # moment above this), Seel's constraint has a family of solutions; that direction is then the
+    # axis itself, so it becomes a weak prior, ramping in from this dominance to 1
+    planar_dominance: float = 0.95
+    planar_gain: float = 2.0
 
     def __post_init__(self) -> None:
         if self.n_particles < 10:
@@ -161,6 +168,8 @@ class AxisParams:
         c[C_ROUGH_MAX] = math.radians(self.roughening_max_deg)
         c[C_DIV_THRESH] = self.divergence_threshold
         c[C_DIV_RATIO] = self.divergence_ratio
+        c[C_PLANAR_DOM] = self.planar_dominance
+        c[C_PLANAR_GAIN] = self.planar_gain
         c[C_DIV_TAU] = self.divergence_tau_s
         c[C_DIV_MIN_MOTION] = self.divergence_min_motion_s
         c[C_WARM_FRAC] = self.warm_fraction
@@ -353,6 +362,20 @@ def axis_step(
         best = max(best, thesis_loglik(p1, p2, d1, d2, inv_two_var, ll))
     for i in range(n):
         logw[i] += ll[i]
+    # planar-motion prior (see AxisParams.planar_dominance); only while the gyro actually moves
+    scale = cfg[C_PLANAR_GAIN] * dt / cfg[C_DT_REF]
+    dom_lo = cfg[C_PLANAR_DOM]
+    for m, p, d, gn in ((m1, p1, dir1, n1), (m2, p2, dir2, n2)):
+        # a second of one rotation is not yet "planar motion": wait for several seconds of it
+        if t_motion < 4.0 or gn < 0.3 or m[0, 0] + m[1, 1] + m[2, 2] < 0.09:
+            continue
+        dom = dominant_direction(m, d)
+        if dom <= dom_lo:
+            continue
+        wgt = scale * (dom - dom_lo) / (1.0 - dom_lo)
+        for i in range(n):
+            c = p[i, 0] * d[0] + p[i, 1] * d[1] + p[i, 2] * d[2]
+            logw[i] -= wgt * (1.0 - c * c)
     normalise_weights(logw, w)
     sc[S_T_MOTION] = t_motion + dt
     a_rate = min(1.0, dt / 1.0)
