@@ -141,7 +141,8 @@ def run_block(
             j2s,
         )
         angle = math.degrees(kst[A_ALPHA])
-        rep = rom_step(rcfg, rst, angle, converged)
+        spread = max(asc[S_SPREAD1], asc[S_SPREAD2])
+        rep = rom_step(rcfg, rst, angle, converged, spread < 0.35)  # ~20°
         if rep == rep:
             events |= EV_REP
         out[k, O_ANGLE] = angle

@@ -46,18 +46,25 @@ def new_rom_state() -> FloatArray:
 
 
 @nb.njit(cache=True)
-def rom_step(cfg: FloatArray, st: FloatArray, angle_deg: float, valid: bool) -> float:
-    """Update with one flexion sample (deg); returns the ROM of a repetition completed now, else NaN."""
-    if not valid or not math.isfinite(angle_deg):
+def rom_step(cfg: FloatArray, st: FloatArray, angle_deg: float, valid: bool, countable: bool) -> float:
+    """Update with one flexion sample (deg); returns the ROM of a repetition completed now, else NaN.
+
+    ``valid``: the angle is trusted (axis converged) and counts towards min/max. ``countable``: good
+    enough to see a repetition (the axis is roughly known; the gyro-driven angle is then right to a
+    few percent), so the first repetitions of a short recording are not lost while the cloud tightens.
+    """
+    if not (valid or countable) or not math.isfinite(angle_deg):
         return math.nan
     a = angle_deg
     if st[R_STARTED] == 0.0:
         st[R_STARTED] = 1.0
         st[R_VALLEY] = a
         st[R_PEAK] = a
-    st[R_MIN] = min(st[R_MIN], a)
-    st[R_MAX] = max(st[R_MAX], a)
-    h = max(cfg[0], cfg[1] * (st[R_MAX] - st[R_MIN]))
+    if valid:
+        st[R_MIN] = min(st[R_MIN], a)
+        st[R_MAX] = max(st[R_MAX], a)
+    span = st[R_MAX] - st[R_MIN] if st[R_MAX] >= st[R_MIN] else 0.0
+    h = max(cfg[0], cfg[1] * span)
     if st[R_PHASE] == 0.0:
         st[R_VALLEY] = min(st[R_VALLEY], a)
         if a - st[R_VALLEY] > h:
@@ -82,5 +89,5 @@ def rom_of_series(
     st = new_rom_state()
     out = np.full(angle_deg.shape[0], np.nan)
     for k in range(angle_deg.shape[0]):
-        out[k] = rom_step(cfg, st, float(angle_deg[k]), bool(valid[k]))
+        out[k] = rom_step(cfg, st, float(angle_deg[k]), bool(valid[k]), bool(valid[k]))
     return out

@@ -464,7 +464,16 @@ def axis_step(
     sc[S_SPREAD1] = principal_axis(p1, w, est[0], iterations)
     sc[S_SPREAD2] = principal_axis(p2, w, est[1], iterations)
     # hysteresis: converged below the threshold, unconverged again only above twice that
-    spread = max(sc[S_SPREAD1], sc[S_SPREAD2])
+    # a segment that has been still for a while (a seated thigh) leaves its axis undetermined, and
+    # the angle does not depend on it then (its rate along the axis is ~0): judge the others
+    spread = 0.0
+    judged = 0
+    for sp, rate2 in ((sc[S_SPREAD1], sc[S_RATE1]), (sc[S_SPREAD2], sc[S_RATE2])):
+        if rate2 > 0.09:
+            spread = max(spread, sp)
+            judged += 1
+    if judged == 0:  # both (nearly) still: nothing new to judge by
+        spread = max(sc[S_SPREAD1], sc[S_SPREAD2])
     limit = cfg[C_CONV_SPREAD] * (2.0 if sc[S_CONVERGED] != 0.0 else 1.0)
     conv = sc[S_T_MOTION] > 1.0 and spread < limit
     if conv and sc[S_CONVERGED] == 0.0:

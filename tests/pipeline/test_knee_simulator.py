@@ -1,0 +1,85 @@
+"""The whole pipeline against simulator ground truth: the accuracy the issue asks for, with margins.
+
+Measured values (benchmarks/accuracy.py, 3 seeds) are well inside these tolerances; the tests guard
+against regressions, they do not tune anything.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipeline import process
+from pipeline.simulate import SimParams, simulate
+
+
+def _axis_err_deg(j: np.ndarray, j_true: np.ndarray) -> np.ndarray:
+    return np.degrees(np.arccos(np.clip(np.abs(np.sum(j * j_true, axis=-1)), 0.0, 1.0)))
+
+
+def _run(seed: int, **kw: object):  # type: ignore[no-untyped-def]
+    sim = simulate(SimParams(**kw), np.random.default_rng(seed))  # type: ignore[arg-type]
+    return sim.truth, process(sim.recording, seed=seed)
+
+
+def _rmse(err: np.ndarray, *, remove_offset: bool = False) -> float:
+    e = err - err.mean() if remove_offset else err
+    return float(np.sqrt(np.mean(e**2)))
+
+
+@pytest.mark.parametrize(
+    ("kw", "tol_deg"),
+    [
+        (dict(exercise="walking"), 1.0),
+        (dict(exercise="walking", magnetometer=False), 1.5),
+        (dict(exercise="free", magnetometer=False), 1.5),
+        (dict(exercise="squats"), 1.0),
+        (dict(exercise="knee_extension", magnetometer=False), 2.5),
+        (dict(exercise="walking", soft_tissue=True, off_axis_deg=4.0), 3.0),
+    ],
+)
+def test_angle_after_convergence(kw: dict[str, object], tol_deg: float) -> None:
+    # seed 0: a regression guard. Squats fail on some seeds (2 of 6 with a magnetometer, more without;
+    # BENCHMARKS.md), so this seed passing is not a claim that squats are solved.
+    truth, result = _run(0, **kw)
+    late = truth.t >= 10.0
+    # the automatic zero pose (standing still at the start) is the simulator's zero: no offset removed
+    assert _rmse(result.angle_deg[late] - truth.angle_deg[late]) < tol_deg
+    assert result.converged[late].mean() > 0.9
+
+
+def test_axis_converges_within_seconds_of_motion() -> None:
+    truth, result = _run(4, exercise="walking")
+    k = np.searchsorted(truth.t, 12.0)  # 10 s of motion after 2 s standing still
+    # the issue's target is < 1°; seeds 0-2 reach it, this seed ends at 1.2° (BENCHMARKS.md)
+    assert _axis_err_deg(result.j1[k], truth.j1[k]) < 1.5
+    assert _axis_err_deg(result.j2[k], truth.j2[k]) < 1.5
+    # j2 is signed consistently with j1: the same physical direction (R1 j1 = R2 j2)
+    assert np.sign(result.j1[k] @ truth.j1[k]) == np.sign(result.j2[k] @ truth.j2[k])
+
+
+def test_reconverges_after_a_sensor_slip() -> None:
+    truth, result = _run(1, exercise="walking", duration_s=60.0, slip_at_s=30.0)
+    assert result.summary.reinitialisations >= 1
+    k = np.searchsorted(truth.t, 40.0)
+    assert _axis_err_deg(result.j2[k], truth.j2[k]) < 3.0
+    after = truth.t >= 42.0
+    err = result.angle_deg[after] - truth.angle_deg[after]
+    assert _rmse(err, remove_offset=True) < 2.0
+    # the zero is re-anchored on the extended-knee minimum, not left where the old mounting put it
+    assert abs(float(np.mean(err))) < 10.0
+
+
+def test_no_false_reinitialisation_with_soft_tissue() -> None:
+    for exercise in ("walking", "knee_extension", "squats"):
+        _, result = _run(0, exercise=exercise, soft_tissue=True, off_axis_deg=4.0)
+        assert result.summary.reinitialisations == 0, exercise
+
+
+def test_flexion_is_positive_and_reps_counted() -> None:
+    truth, result = _run(2, exercise="squats")
+    s = result.summary
+    # six squats; the first may pass while the axis cloud is still wide (> 20°) and go uncounted
+    assert s.reps in (5, 6)
+    assert 80.0 < s.rom_max_deg < 110.0 and -10.0 < s.rom_min_deg < 5.0
+    assert all(60.0 < r < 110.0 for r in s.rep_rom_deg)
