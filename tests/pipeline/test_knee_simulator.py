@@ -77,7 +77,7 @@ def test_no_false_reinitialisation_with_soft_tissue() -> None:
 
 
 def test_flexion_is_positive_and_reps_counted() -> None:
-    truth, result = _run(2, exercise="squats")
+    _, result = _run(2, exercise="squats")
     s = result.summary
     # six squats; the first may pass while the axis cloud is still wide (> 20°) and go uncounted
     assert s.reps in (5, 6)
