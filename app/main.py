@@ -21,7 +21,7 @@ from sqlmodel import Session
 from starlette.concurrency import run_in_threadpool
 
 from app import crud
-from app.api.main import api_router
+from app.api.main import PROTECTED, api_router
 from app.api.routes import viser_proxy
 from app.core.config import Settings, get_settings
 from app.core.db import make_engine
@@ -149,7 +149,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(HTTPException, _http_error)
     app.add_exception_handler(Exception, _unexpected)
     app.include_router(api_router)
-    app.include_router(viser_proxy.router)
+    app.include_router(viser_proxy.router, dependencies=PROTECTED)  # same access rules as the API
     index = settings.frontend_dir / "index.html"
     session_page = settings.frontend_dir / "session.html"
     if session_page.is_file():

@@ -2,6 +2,7 @@
 import { $, api, el, fmt, fmtDate, uploadWithProgress, wsUrl } from "./api.js";
 
 const NEW_SUBJECT = "__new__";
+const DAY = 86400;
 const ENDED = new Set(["stopped", "completed", "failed"]);
 const form = $("#new-session");
 const errorBox = $("#form-error");
@@ -177,7 +178,12 @@ function trendChart(container, sessions, title) {
         title,
         width,
         height: 220,
-        scales: { x: { time: true }, y: { range: [0, 140] } },
+        legend: { live: false },
+        scales: {
+          // at least a day either side, so one or two sessions do not stretch the axis over years
+          x: { time: true, range: (_u, lo, hi) => (hi - lo < 2 * DAY ? [lo - DAY, hi + DAY] : [lo - 0.05 * (hi - lo), hi + 0.05 * (hi - lo)]) },
+          y: { range: [0, 140] },
+        },
         axes: [{}, { label: "degrees", size: 60 }],
         series: [
           {},
