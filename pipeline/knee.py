@@ -46,7 +46,13 @@ from pipeline.kernel import (
     O_STILL,
     run_block,
 )
-from pipeline.orientation import DEFAULT_FILTER, FILTER_NAMES, make_orientation_filter
+from pipeline.orientation import (
+    DEFAULT_FILTER,
+    FILTER_NAMES,
+    AquaParams,
+    VqfParams,
+    make_orientation_filter,
+)
 from pipeline.recording import Recording, Sample
 from pipeline.rom import RomParams, new_rom_state
 
@@ -74,6 +80,7 @@ class PipelineParams:
 
     Attributes:
         orientation: "vqf" (default: better on the real hinge; AQUA level on BROAD 6D) or "aqua".
+        orientation_params: the filter's own tuning (AquaParams or VqfParams), None for its defaults.
         rate_hz: nominal sample rate (Hz) for the orientation filters; None: 100 Hz online and the
             recording's median rate in ``process``.
         n_particles: particles of the axis filter.
@@ -83,6 +90,7 @@ class PipelineParams:
     """
 
     orientation: str = DEFAULT_FILTER
+    orientation_params: AquaParams | VqfParams | None = None
     rate_hz: float | None = None
     n_particles: int = 300
     model: str = "seel"
@@ -96,6 +104,12 @@ class PipelineParams:
         if self.orientation not in FILTER_NAMES:
             raise PipelineParamsError(
                 f"unknown orientation filter {self.orientation!r}; choose one of {list(FILTER_NAMES)}"
+            )
+        expected = {"aqua": AquaParams, "vqf": VqfParams}[self.orientation]
+        if self.orientation_params is not None and not isinstance(self.orientation_params, expected):
+            raise PipelineParamsError(
+                f"orientation_params for {self.orientation!r} must be {expected.__name__}, "
+                f"got {type(self.orientation_params).__name__}"
             )
         if self.rate_hz is not None and not (self.rate_hz > 0 and math.isfinite(self.rate_hz)):
             raise PipelineParamsError(f"rate_hz must be a positive number, got {self.rate_hz!r}")
@@ -235,7 +249,10 @@ class KneePipeline:
         self._kcfg = self.params.angle_params().to_array()
         self._rcfg = self.params.rom.to_array()
         self._filters = [
-            make_orientation_filter(self.params.orientation, rate_hz=self.rate_hz) for _ in range(2)
+            make_orientation_filter(
+                self.params.orientation, rate_hz=self.rate_hz, params=self.params.orientation_params
+            )
+            for _ in range(2)
         ]
         self._ax = AxisState(axis.n_particles, axis.refine_window)
         initialise(self._ax.p1, self._ax.p2, self._ax.logw, self._ax.w, self._ax.est, self._ax.sc, self._rng)
