@@ -182,7 +182,7 @@ function trendChart(container, sessions, title) {
         scales: {
           // at least a day either side, so one or two sessions do not stretch the axis over years
           x: { time: true, range: (_u, lo, hi) => (hi - lo < 2 * DAY ? [lo - DAY, hi + DAY] : [lo - 0.05 * (hi - lo), hi + 0.05 * (hi - lo)]) },
-          y: { range: [0, 140] },
+          y: { range: (_u, lo, hi) => [Math.min(0, Math.floor(lo / 10) * 10 - 10), Math.max(120, Math.ceil(hi / 10) * 10 + 10)] },
         },
         axes: [{}, { label: "degrees", size: 60 }],
         series: [

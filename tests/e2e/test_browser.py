@@ -335,7 +335,14 @@ def test_live_squats_session_end_to_end(page: Any, dashboard: Dashboard) -> None
 
     page.goto("/")
     page.wait_for_selector(f'tr[data-session-id="{sid}"]')
+    page.wait_for_selector(".trend canvas")  # the subject's ROM trend chart
     page.screenshot(path=str(ARTIFACTS / "sessions-page.png"), full_page=True)
+    # Delete (after the confirmation dialog) removes the row and the session.
+    page.once("dialog", lambda d: d.accept())
+    page.get_by_test_id(f"delete-{sid}").click()
+    page.wait_for_selector(f'tr[data-session-id="{sid}"]', state="detached")
+    with dashboard.client() as c:
+        assert c.get(f"/api/sessions/{sid}").status_code == 404
 
 
 def _port_open(port: int) -> bool:

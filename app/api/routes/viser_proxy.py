@@ -109,7 +109,7 @@ async def viser_socket(ws: WebSocket, session_id: int) -> None:
                 asyncio.CancelledError, WebSocketDisconnect, RuntimeError, websockets.ConnectionClosed
             ):
                 await task
-        code = upstream.close_code or 1000
+        code, reason = upstream.close_code or 1000, upstream.close_reason or ""
         await upstream.close()
-        with contextlib.suppress(RuntimeError, WebSocketDisconnect):
-            await ws.close(code=code if code in (1000, 1001, 1002, 1011) else 1000)
+        with contextlib.suppress(RuntimeError, WebSocketDisconnect):  # the browser may be gone already
+            await ws.close(code=code if code in (1000, 1001, 1002, 1011) else 1000, reason=reason[:120])
