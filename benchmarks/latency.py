@@ -106,6 +106,8 @@ async def run_one(
         "KNEE_DEFAULT_SOURCE": "none",
         "KNEE_WORKER_PROCESSES": str(workers),
         "KNEE_LOG_LEVEL": "warning",
+        "KNEE_ADMIN_USER": "admin",
+        "KNEE_ADMIN_PASSWORD": "latency-benchmark-password",
         "PYTHONPATH": str(ROOT),
     }
     proc = subprocess.Popen([sys.executable, "-m", "app"], cwd=ROOT, env=env)
@@ -124,6 +126,9 @@ async def run_one(
                     raise RuntimeError("server did not come up")
                 await asyncio.sleep(0.2)
             await asyncio.sleep(2.0)  # host processes finish importing the pipeline
+            login = {"username": "admin", "password": "latency-benchmark-password"}
+            token = (await c.post("/api/auth/login", json=login)).json()["access_token"]
+            c.headers["Authorization"] = f"Bearer {token}"
             sids = []
             for _ in range(n_sessions):
                 r = await c.post(
@@ -134,7 +139,12 @@ async def run_one(
             vs = [Viewer() for _ in range(n_sessions * viewers)]
             tasks = [
                 asyncio.create_task(
-                    _view(f"ws://127.0.0.1:{port}/ws/sessions/{sid}", vs[i * viewers + j], stop, measuring)
+                    _view(
+                        f"ws://127.0.0.1:{port}/ws/sessions/{sid}?token={token}",
+                        vs[i * viewers + j],
+                        stop,
+                        measuring,
+                    )
                 )
                 for i, sid in enumerate(sids)
                 for j in range(viewers)
