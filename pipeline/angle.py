@@ -87,7 +87,8 @@ N_RING = 12
 RING_SKIP = 3  # blocks before a re-initialisation left out: a slip corrupts the angle before it is seen
 A_LOCK_POS = A_RING + N_RING  # excursions seen with a tight axis cloud: only these may lock f
 A_LOCK_NEG = A_LOCK_POS + 1
-N_ASTATE = A_LOCK_NEG + 1
+A_LAST_END = A_LOCK_NEG + 1  # when the last completed still window ended (s)
+N_ASTATE = A_LAST_END + 1
 
 # quaternion rows in the (6, 4) array `zq`
 ZQ1 = 0  # zero pose q1, q2
@@ -271,6 +272,48 @@ def is_still(cfg: FloatArray, g1: FloatArray, g2: FloatArray, a1: FloatArray, a2
 
 
 @nb.njit(cache=True)
+def select_zero(st: FloatArray, zq: FloatArray, q1: FloatArray, q2: FloatArray, cur_dur: float) -> None:
+    """Explicit zero pose: the current still window if it lasts ≥ 0.3 s, else the last one if it
+    ended less than a second ago (the button pressed just after the patient moved), else the pose now."""
+    if st[A_CUR_N] > 0.0 and cur_dur >= 0.3:
+        _set_zero(zq, CUR1, CUR2)
+    elif st[A_LAST_N] > 0.0 and st[A_PREV_T] - st[A_LAST_END] < 1.0:
+        _set_zero(zq, LAST1, LAST2)
+    else:
+        zq[ZQ1, :] = q1
+        zq[ZQ2, :] = q2
+    st[A_ZERO_KIND] = 3.0
+    st[A_AUTO_ACTIVE] = 0.0
+
+
+@nb.njit(cache=True)
+def apply_zero_request(
+    st: FloatArray, zq: FloatArray, q1: FloatArray, q2: FloatArray, j1: FloatArray, j2: FloatArray
+) -> float:
+    """Set the zero pose now (between samples, from the last sample's q1, q2); returns the new bias (deg).
+
+    The next sample reports the ``zero_pose_set`` event and restarts the angle from the new zero.
+    """
+    cur_dur = st[A_PREV_T] - st[A_CUR_T0] + 0.01 if st[A_CUR_N] > 0.0 else 0.0
+    select_zero(st, zq, q1, q2, cur_dur)
+    st[A_ZERO_REQ] = 2.0
+    r0 = np.empty((3, 3))
+    r2 = np.empty((3, 3))
+    rz = np.empty((3, 3))
+    quat_to_matrix(zq[ZQ1], r0)
+    quat_to_matrix(zq[ZQ2], r2)
+    dl = st[A_DELTA_FULL]
+    c, s = math.cos(dl), math.sin(dl)
+    rz[0, 0], rz[0, 1], rz[0, 2] = c, -s, 0.0
+    rz[1, 0], rz[1, 1], rz[1, 2] = s, c, 0.0
+    rz[2, 0], rz[2, 1], rz[2, 2] = 0.0, 0.0, 1.0
+    j2s = st[A_SIGN] * j2
+    alpha_0 = eq39_angle(r0, rz @ r2, j1, j2s, np.empty((6, 3)))
+    st[A_BIAS] = -math.degrees(st[A_FLEX] * alpha_0)
+    return float(st[A_BIAS])
+
+
+@nb.njit(cache=True)
 def track_zero_pose(
     cfg: FloatArray, st: FloatArray, zq: FloatArray, t: float, still: bool, q1: FloatArray, q2: FloatArray
 ) -> int:
@@ -292,6 +335,7 @@ def track_zero_pose(
             zq[LAST1, :] = zq[CUR1, :]
             zq[LAST2, :] = zq[CUR2, :]
             st[A_LAST_N] = st[A_CUR_N]
+            st[A_LAST_END] = t
         st[A_CUR_N] = 0.0
         st[A_AUTO_ACTIVE] = 0.0
     cur_dur = t - st[A_CUR_T0] + dt_nominal if st[A_CUR_N] > 0.0 else 0.0
@@ -302,16 +346,9 @@ def track_zero_pose(
         st[A_ZERO_KIND] = 1.0
         events |= EV_ZERO_POSE
     if st[A_ZERO_REQ] != 0.0:
+        if st[A_ZERO_REQ] == 1.0:  # requested, not yet applied (see apply_zero_request)
+            select_zero(st, zq, q1, q2, cur_dur)
         st[A_ZERO_REQ] = 0.0
-        if st[A_CUR_N] > 0.0 and cur_dur >= 0.3:
-            _set_zero(zq, CUR1, CUR2)
-        elif st[A_LAST_N] > 0.0:
-            _set_zero(zq, LAST1, LAST2)
-        else:
-            zq[ZQ1, :] = q1
-            zq[ZQ2, :] = q2
-        st[A_ZERO_KIND] = 3.0
-        st[A_AUTO_ACTIVE] = 0.0
         events |= EV_ZERO_POSE
     elif cfg[K_ZP_AUTO] != 0.0 and st[A_ZERO_KIND] <= 2.0 and st[A_CUR_N] > 0.0:
         started_early = st[A_CUR_T0] <= cfg[K_ZP_AUTO_WITHIN]

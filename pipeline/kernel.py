@@ -20,6 +20,8 @@ from pipeline.angle import (
     A_PREV_T,
     A_SIGN,
     A_T,
+    EV_BRANCH,
+    EV_ZERO_POSE,
     K_MAX_DT,
     angle_step,
     heading_and_branch,
@@ -37,7 +39,7 @@ from pipeline.axis.particle_filter import (
     S_SPREAD2,
     axis_step,
 )
-from pipeline.rom import R_MAX, R_MIN, R_REPS, rom_step
+from pipeline.rom import R_MAX, R_MIN, R_REPS, rom_restart, rom_step
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -140,6 +142,8 @@ def run_block(
             work,
             j2s,
         )
+        if events & (EV_ZERO_POSE | EV_BRANCH):
+            rom_restart(rst)
         angle = math.degrees(kst[A_ALPHA])
         spread = max(asc[S_SPREAD1], asc[S_SPREAD2])
         rep = rom_step(rcfg, rst, angle, converged, spread < 0.35)  # ~20°

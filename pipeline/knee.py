@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 from pipeline.angle import (
     A_ZERO_REQ,
     AngleParams,
+    apply_zero_request,
     new_angle_state,
 )
 from pipeline.axis.particle_filter import (
@@ -285,15 +286,20 @@ class KneePipeline:
             np.array([1.0 if sample.mag1 is not None and sample.mag2 is not None else 0.0]),
         )
         self._prev_t = sample.t
+        self._last_q = (np.array(q1, dtype=np.float64), np.array(q2, dtype=np.float64))
         return self._frame(out[0], q1, q2)
 
     def set_zero_pose(self) -> float:
         """Mark the current pose as 0° (standing straight): averages the current or last still window.
 
-        Takes effect with the next sample; returns the bias that applies now (deg).
+        Returns the new zero-pose bias α_b (deg). Before the first sample the request waits for it
+        (and NaN is returned); the next frame carries the ``zero_pose_set`` event.
         """
-        self._kst[A_ZERO_REQ] = 1.0
-        return float(self._last_out[O_BIAS])
+        if self._n == 0:
+            self._kst[A_ZERO_REQ] = 1.0
+            return math.nan
+        q1, q2 = self._last_q
+        return float(apply_zero_request(self._kst, self._zq, q1, q2, self._ax.est[0], self._ax.est[1]))
 
     def reset_axis(self) -> None:
         """Forget the knee axis (a sensor was re-strapped); the filter re-converges from nothing."""
@@ -392,6 +398,7 @@ class KneePipeline:
             mag = np.zeros(n)
         out = self._run(rec.t, rec.gyr1, rec.acc1, rec.gyr2, rec.acc2, q1, q2, mag)
         self._prev_t = float(rec.t[-1])
+        self._last_q = (q1[-1].copy(), q2[-1].copy())
         return Result(
             t=rec.t.copy(),
             angle_deg=out[:, O_ANGLE].copy(),

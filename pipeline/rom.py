@@ -81,6 +81,18 @@ def rom_step(cfg: FloatArray, st: FloatArray, angle_deg: float, valid: bool, cou
     return math.nan
 
 
+@nb.njit(cache=True)
+def rom_restart(st: FloatArray) -> None:
+    """The angle's zero or sign changed (zero pose, branch): extremes so far no longer compare.
+
+    Repetitions already counted stay counted; the detector restarts from the next sample.
+    """
+    st[R_MIN] = math.inf
+    st[R_MAX] = -math.inf
+    st[R_PHASE] = 0.0
+    st[R_STARTED] = 0.0
+
+
 def rom_of_series(
     angle_deg: FloatArray, valid: NDArray[np.bool_], params: RomParams | None = None
 ) -> FloatArray:

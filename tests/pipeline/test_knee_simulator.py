@@ -83,3 +83,28 @@ def test_flexion_is_positive_and_reps_counted() -> None:
     assert s.reps in (5, 6)
     assert 80.0 < s.rom_max_deg < 110.0 and -10.0 < s.rom_min_deg < 5.0
     assert all(60.0 < r < 110.0 for r in s.rep_rom_deg)
+
+
+def test_explicit_zero_pose_applies_at_once() -> None:
+    """The bias returned is the one the next frames use; standing still there reads ~0°."""
+    from pipeline import KneePipeline, PipelineParams
+
+    sim = simulate(SimParams(exercise="squats", duration_s=30.0), np.random.default_rng(0))
+    rec, truth = sim.recording, sim.truth
+    pipe = KneePipeline(PipelineParams(rate_hz=100.0, auto_zero_pose=False), rng=np.random.default_rng(0))
+    frames = [pipe.update(rec.sample(k)) for k in range(len(rec))]
+    # a still, standing moment after convergence
+    k = next(
+        i for i in range(1500, len(rec)) if frames[i].still and frames[i].converged and truth.angle_deg[i] < 1
+    )
+    pipe2 = KneePipeline(PipelineParams(rate_hz=100.0, auto_zero_pose=False), rng=np.random.default_rng(0))
+    for i in range(k + 1):
+        pipe2.update(rec.sample(i))
+    bias = pipe2.set_zero_pose()
+    nxt = pipe2.update(rec.sample(k + 1))
+    assert "zero_pose_set" in nxt.events
+    assert abs(nxt.zero_pose_bias_deg - bias) < 1.0
+    assert abs(nxt.angle_deg) < 2.0  # standing straight, as the simulator's truth is
+    later = [pipe2.update(rec.sample(i)) for i in range(k + 2, len(rec))]
+    err = np.array([f.angle_deg for f in later]) - truth.angle_deg[k + 2 :]
+    assert np.sqrt(np.mean(err**2)) < 2.0
