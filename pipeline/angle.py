@@ -314,6 +314,18 @@ def apply_zero_request(
 
 
 @nb.njit(cache=True)
+def note_gap(st: FloatArray) -> None:
+    """The data had a gap and the orientation filters restarted from the next sample: their headings
+    (and so δ) start afresh. Re-estimate the heading quickly and re-sync the angle to eq. 3.9."""
+    st[A_HC_C] = 0.0
+    st[A_HC_S] = 0.0
+    st[A_E0] = 0.0
+    st[A_E1] = 0.0
+    st[A_T_CONV] = 0.0
+    st[A_ALPHA_INIT] = 0.0
+
+
+@nb.njit(cache=True)
 def track_zero_pose(
     cfg: FloatArray, st: FloatArray, zq: FloatArray, t: float, still: bool, q1: FloatArray, q2: FloatArray
 ) -> int:

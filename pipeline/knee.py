@@ -24,6 +24,7 @@ from pipeline.angle import (
     AngleParams,
     apply_zero_request,
     new_angle_state,
+    note_gap,
 )
 from pipeline.axis.particle_filter import (
     S_REINITS,
@@ -69,6 +70,9 @@ EVENT_NAMES: dict[int, str] = {
 }
 
 DEFAULT_RATE_HZ = 100.0
+#: A gap in the data longer than this is lost data, not motion at the last rate: the orientation
+#: filters integrate at most this much of it (the axis and angle stages cap their own steps).
+MAX_GAP_S = 0.1
 
 
 class PipelineParamsError(ValueError):
@@ -273,8 +277,11 @@ class KneePipeline:
         dt = 1.0 / self.rate_hz if self._prev_t is None else sample.t - self._prev_t
         if not dt > 0:
             raise ValueError(f"time must increase: t={sample.t!r} after {self._prev_t!r}")
-        q1 = self._filters[0].update(sample.gyr1, sample.acc1, sample.mag1, dt)
-        q2 = self._filters[1].update(sample.gyr2, sample.acc2, sample.mag2, dt)
+        dt_o = min(dt, MAX_GAP_S)
+        if dt > MAX_GAP_S:
+            self._restart_orientation()
+        q1 = self._filters[0].update(sample.gyr1, sample.acc1, sample.mag1, dt_o)
+        q2 = self._filters[1].update(sample.gyr2, sample.acc2, sample.mag2, dt_o)
         out = self._run(
             np.array([sample.t]),
             np.asarray(sample.gyr1, dtype=np.float64).reshape(1, 3),
@@ -335,6 +342,11 @@ class KneePipeline:
         )
 
     # --- internals --------------------------------------------------------------------------------
+    def _restart_orientation(self) -> None:
+        for f in self._filters:
+            f.reset()
+        note_gap(self._kst)
+
     def _run(
         self, t: FloatArray, g1: FloatArray, a1: FloatArray, g2: FloatArray, a2: FloatArray,
         q1: FloatArray, q2: FloatArray, mag: FloatArray,
@@ -388,8 +400,17 @@ class KneePipeline:
         if not np.all(dt > 0):
             row = int(np.argmax(~(dt > 0)))
             raise ValueError(f"time must increase strictly: row {row} has t={rec.t[row]!r}")
-        q1 = self._filters[0].update_batch(rec.gyr1, rec.acc1, rec.mag1, dt)
-        q2 = self._filters[1].update_batch(rec.gyr2, rec.acc2, rec.mag2, dt)
+        if dt[0] > MAX_GAP_S:
+            self._restart_orientation()
+        gaps = np.flatnonzero(dt[1:] > MAX_GAP_S)
+        if gaps.size:  # restart the filters at each gap: process the pieces one after the other
+            cut = int(gaps[0]) + 1
+            first = self.process_block(rec.slice(0, cut))
+            second = self.process_block(rec.slice(cut, n))
+            return _concat([first, second])
+        dt_o = np.minimum(dt, MAX_GAP_S)
+        q1 = self._filters[0].update_batch(rec.gyr1, rec.acc1, rec.mag1, dt_o)
+        q2 = self._filters[1].update_batch(rec.gyr2, rec.acc2, rec.mag2, dt_o)
         if rec.mag1 is not None and rec.mag2 is not None:
             mag = (np.all(np.isfinite(rec.mag1), axis=1) & np.all(np.isfinite(rec.mag2), axis=1)).astype(
                 float
@@ -447,8 +468,11 @@ def process(
         parts.append(pipe.process_block(recording.slice(start, min(n, start + step))))
         if progress is not None:
             progress(min(n, start + step), n)
-    if len(parts) == 1:
-        return parts[0]
+    return parts[0] if len(parts) == 1 else _concat(parts)
+
+
+def _concat(parts: list[Result]) -> Result:
+    """Consecutive Results as one (the last one's summary)."""
     return Result(
         t=np.concatenate([p.t for p in parts]),
         angle_deg=np.concatenate([p.angle_deg for p in parts]),

@@ -83,3 +83,24 @@ def test_frames_and_summary(recording) -> None:  # type: ignore[no-untyped-def]
     assert pipe.summary().reinitialisations == 1
     with pytest.raises(ValueError, match="time must increase"):
         pipe.update(rec.sample(10))
+
+
+def test_a_gap_in_the_data_is_not_integrated_as_motion(recording) -> None:  # type: ignore[no-untyped-def]
+    """5 s of missing samples in the middle: the angle afterwards is still right (no 5 s gyro step)."""
+    from dataclasses import replace as dc_replace
+
+    gt = np.loadtxt(GT, delimiter=",", skiprows=1)
+    keep = (recording.t < 12.0) | (recording.t >= 14.0)
+    idx = np.flatnonzero(keep)
+    rec = dc_replace(
+        recording,
+        t=recording.t[idx],
+        gyr1=recording.gyr1[idx],
+        acc1=recording.acc1[idx],
+        gyr2=recording.gyr2[idx],
+        acc2=recording.acc2[idx],
+    )
+    result = process(rec, seed=0)
+    after = rec.t >= 15.0
+    rows = np.searchsorted(gt[:, 0], rec.t[after])
+    assert _rmse_after_offset(result.angle_deg[after], gt[rows, 1]) < 3.0
