@@ -104,3 +104,15 @@ def test_a_gap_in_the_data_is_not_integrated_as_motion(recording) -> None:  # ty
     after = rec.t >= 15.0
     rows = np.searchsorted(gt[:, 0], rec.t[after])
     assert _rmse_after_offset(result.angle_deg[after], gt[rows, 1]) < 3.0
+
+
+def test_online_equals_batch_across_a_gap(recording) -> None:  # type: ignore[no-untyped-def]
+    idx = np.flatnonzero((recording.t < 4.0) | (recording.t >= 5.0))[:400]
+    rec = recording.__class__(
+        t=recording.t[idx], gyr1=recording.gyr1[idx], acc1=recording.acc1[idx],
+        gyr2=recording.gyr2[idx], acc2=recording.acc2[idx],
+    )  # fmt: skip
+    batch = process(rec, seed=5)
+    pipe = pipeline_for(rec, seed=5)
+    online = np.array([pipe.update(rec.sample(k)).angle_deg for k in range(len(rec))])
+    np.testing.assert_array_equal(online, batch.angle_deg)
