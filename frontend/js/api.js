@@ -1,7 +1,21 @@
 // Same-origin REST helpers. Cookie logins need the CSRF token echoed on state-changing requests
 // (double submit: the knee_csrf cookie holds it); a 401 sends the user to the login page.
+// A watcher with a share link (?share=TOKEN in the page address) sends it as X-Share-Token on REST and
+// ?share= on WebSockets instead, and is never sent to the login page: a 401 then means the link ended.
 
 export const $ = (sel, root = document) => root.querySelector(sel);
+
+/** The share-link token of this page (?share=), or null for a signed-in user. */
+export const SHARE = new URLSearchParams(location.search).get("share") || null;
+
+/** Called (once per 401) when the share link was revoked or expired; the page sets it. */
+export const shareEnded = { handler: null };
+
+/** `path` with the share token as a ?share= query parameter (WebSockets, iframes), when there is one. */
+export function withShare(path) {
+  if (!SHARE) return path;
+  return `${path}${path.includes("?") ? "&" : "?"}share=${encodeURIComponent(SHARE)}`;
+}
 
 function cookie(name) {
   const hit = document.cookie.split("; ").find((c) => c.startsWith(name + "="));
@@ -10,6 +24,10 @@ function cookie(name) {
 
 export function authHeaders(method) {
   const h = {};
+  if (SHARE) {
+    h["X-Share-Token"] = SHARE;
+    return h;
+  }
   const csrf = cookie("knee_csrf");
   if (csrf && method !== "GET" && method !== "HEAD") h["X-CSRF-Token"] = csrf;
   return h;
@@ -22,7 +40,7 @@ export class ApiError extends Error {
   }
 }
 
-function toLogin() {
+export function toLogin() {
   const next = encodeURIComponent(location.pathname + location.search);
   location.href = `/login.html?next=${next}`;
 }
@@ -35,6 +53,10 @@ export async function api(method, path, body) {
   }
   const r = await fetch(path, init);
   if (r.status === 401) {
+    if (SHARE) {
+      if (shareEnded.handler) shareEnded.handler();
+      throw new ApiError(401, "the share link has expired or was revoked");
+    }
     toLogin();
     throw new ApiError(401, "please log in");
   }
@@ -82,9 +104,15 @@ export function fmt(x, digits = 1) {
   return /^-0(\.0*)?$/.test(s) ? s.slice(1) : s; // no "-0"
 }
 
+/** ms since the epoch of a server time: a time without a zone is UTC (SQLite drops the offset). */
+export function parseTime(iso) {
+  if (typeof iso !== "string") return Number(iso);
+  return Date.parse(/([zZ]|[+-]\d\d:?\d\d)$/.test(iso) ? iso : `${iso}Z`);
+}
+
 export function fmtDate(iso) {
   if (!iso) return "–";
-  const d = new Date(iso);
+  const d = new Date(parseTime(iso));
   return d.toLocaleString(undefined, { dateStyle: "medium", timeStyle: "short" });
 }
 

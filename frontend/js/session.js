@@ -2,7 +2,10 @@
 // zero pose, start/stop, source health, knee-axis convergence, particle cloud and the viser 3-D view.
 // A finished session (or a processed upload) shows its results: angle over time, ROM, axis, events.
 // Frames arrive on /ws/sessions/{id} in the binary layout of docs/websocket.md.
-import { $, api, el, fmt, fmtDate, wsUrl } from "./api.js";
+// A signed-in clinician can share a live session read-only (expiring, revocable links); opened with
+// ?share=TOKEN the page is watch-only: no zero pose, stop, export or share controls, and when the link
+// expires or is revoked (the stream closes with 4401) the page says so instead of freezing.
+import { $, SHARE, api, el, fmt, fmtDate, parseTime, shareEnded, toLogin, withShare, wsUrl } from "./api.js";
 
 const SID = Number(location.pathname.match(/\/sessions\/(\d+)/)?.[1]);
 const WINDOW_S = 15; // live angle chart span
@@ -12,6 +15,8 @@ const STALE_S = 1.0; // "no data" alert after this long without a sample
 const ENDED = new Set(["stopped", "completed", "failed"]);
 const FRAME = 184;
 const PARTICLE = 28;
+const SHAREABLE = new Set(["created", "running"]);
+const LINK_ENDED = 4401; // the stream's close code when the login or share link ended
 
 const state = {
   session: null,
@@ -34,6 +39,7 @@ const state = {
   counters: {},
   reps: null,
   particles: null,
+  ended: false, // the share link ended (watch-only mode)
 };
 const charts = {};
 
@@ -329,7 +335,7 @@ function addEvent(kind, t, detail) {
 // --- live mode --------------------------------------------------------------------------------------
 
 function connect() {
-  const ws = new WebSocket(wsUrl(`/ws/sessions/${SID}`));
+  const ws = new WebSocket(wsUrl(withShare(`/ws/sessions/${SID}`)));
   ws.binaryType = "arraybuffer";
   state.ws = ws;
   ws.onopen = () => ($("#zero").disabled = false);
@@ -359,13 +365,68 @@ function connect() {
       }
     }
   };
-  ws.onclose = () => {
+  ws.onclose = (ev) => {
     $("#zero").disabled = true;
+    if (state.ws !== ws) return;
+    if (ev.code === LINK_ENDED) {
+      if (SHARE) linkEnded();
+      else toLogin(); // signed out (or the login expired)
+      return;
+    }
     if (state.live) {
       $("#connection").textContent = "viewer disconnected, reconnecting…";
-      setTimeout(() => state.live && connect(), 1000);
+      setTimeout(() => state.live && reconnect(), 1000);
     }
   };
+}
+
+/** Reconnect; a watcher first checks that the link still works (a refused handshake has no code). */
+async function reconnect() {
+  if (SHARE) {
+    try {
+      await api("GET", `/api/sessions/${SID}`); // a 401 ends the link (shareEnded.handler)
+    } catch {
+      if (state.ended) return;
+    }
+  }
+  if (state.live) connect();
+}
+
+/** The share link expired or was revoked: stop everything live and say so. */
+function linkEnded() {
+  if (state.ended) return;
+  state.ended = true;
+  state.live = false;
+  document.body.dataset.mode = "ended";
+  const ws = state.ws;
+  state.ws = null;
+  if (ws) ws.close();
+  const frame = $("#viser");
+  frame.removeAttribute("src");
+  frame.hidden = true;
+  $("#viser-note").textContent = "The 3-D view ended with the share link.";
+  $("#viser-note").hidden = false;
+  $("#stale").hidden = true;
+  $("#share-banner").hidden = true;
+  const msg = "This share link has ended (it expired or was revoked): the session is no longer shown. "
+    + "Ask the clinician for a new link.";
+  $("#share-ended").textContent = msg;
+  $("#share-ended").hidden = false;
+  $("#connection").textContent = "share link ended";
+  $("#age").textContent = "–";
+  const b = $("#status");
+  b.textContent = "link ended";
+  b.className = "badge failed";
+  state.status = "link ended";
+  announce(msg);
+}
+
+function viserSrc() {
+  if (!SHARE) return `/viser/${SID}/`;
+  // viser's client opens its WebSocket at the page URL without the query (so without ?share=), unless
+  // ?websocket= names it: pass the proxy's socket URL with the token there.
+  const socket = wsUrl(withShare(`/viser/${SID}`));
+  return `${withShare(`/viser/${SID}/`)}&websocket=${encodeURIComponent(socket)}`;
 }
 
 function showLive() {
@@ -373,23 +434,28 @@ function showLive() {
   document.body.dataset.mode = "live";
   makeCharts(true);
   $("#j1-chart").hidden = $("#j2-chart").hidden = false;
-  $("#zero").hidden = false;
+  $("#zero").hidden = !!SHARE;
   $("#zero").disabled = true;
-  $("#stop").hidden = false;
+  $("#stop").hidden = !!SHARE;
   $("#start").hidden = true;
   $("#chart-span").textContent = `(last ${WINDOW_S} s)`;
   const frame = $("#viser");
   frame.hidden = false;
   $("#viser-note").hidden = true;
-  if (!frame.src) frame.src = `/viser/${SID}/`;
+  if (!frame.src) frame.src = viserSrc();
   connect();
   requestAnimationFrame(render);
+  if (!SHARE) loadShareLinks();
 }
 
 async function showResults() {
   state.live = false;
   document.body.dataset.mode = "results";
-  if (state.ws) state.ws.close();
+  if (state.ws) {
+    const ws = state.ws;
+    state.ws = null;
+    ws.close();
+  }
   $("#stale").hidden = true;
   $("#zero").hidden = true;
   $("#stop").hidden = true;
@@ -400,9 +466,14 @@ async function showResults() {
   const s = await api("GET", `/api/sessions/${SID}`);
   state.session = s;
   setStatus(s.status);
-  $("#start").hidden = s.status !== "created";
+  $("#start").hidden = !!SHARE || s.status !== "created";
   fillSummary(s);
-  if (s.status === "created") return;
+  if (SHARE) return watchResults(s);
+  $("#share").hidden = !SHAREABLE.has(s.status);
+  if (s.status === "created") {
+    loadShareLinks();
+    return;
+  }
   const data = await api("GET", `/api/sessions/${SID}/export.json`);
   const rows = data.series.rows;
   const t = rows.map((r) => r[0]);
@@ -417,6 +488,27 @@ async function showResults() {
   setText("#angle", fmt(last, 0));
   $("#events").replaceChildren();
   for (const e of data.events) addEvent(e.kind, e.t, e.detail);
+  if (!state.particles) $("#particle-count").textContent = "(shown while live)";
+}
+
+/** Watch-only mode after the live part: the summary (no export for a share link), or wait for a start. */
+function watchResults(s) {
+  if (s.status === "created") {
+    $("#connection").textContent = "waiting for the clinician to start the session…";
+    setTimeout(async () => {
+      if (state.ended) return;
+      try {
+        const now = await api("GET", `/api/sessions/${SID}`);
+        if (now.status === "running") showLive();
+        else await showResults();
+      } catch (err) {
+        if (!state.ended) $("#page-error").textContent = `Could not check the session: ${err.message}`;
+      }
+    }, 3000);
+    return;
+  }
+  $("#chart-span").textContent = "(the session has ended: its results are with the clinician)";
+  $("#share-banner").textContent = `Watching a shared session (read-only): the session has ${s.status}.`;
   if (!state.particles) $("#particle-count").textContent = "(shown while live)";
 }
 
@@ -488,6 +580,123 @@ $("#start").addEventListener("click", async () => {
   }
 });
 
+// --- share links (signed-in clinician) ---------------------------------------------------------------
+
+function shareMsg(text, isError = false) {
+  const m = $("#share-msg");
+  m.className = isError ? "error" : "";
+  m.textContent = text;
+}
+
+function linkLabel(link) {
+  return link.note ? link.note : `link #${link.id}`;
+}
+
+async function loadShareLinks() {
+  if (SHARE || $("#share").hidden) return;
+  let links;
+  try {
+    links = await api("GET", `/api/sessions/${SID}/share-links`);
+  } catch (err) {
+    shareMsg(`Could not list the share links: ${err.message}`, true);
+    return;
+  }
+  const now = Date.now();
+  const active = links.filter((l) => l.revoked_at === null && parseTime(l.expires_at) > now);
+  $("#share-count").textContent = `(${active.length})`;
+  const rows = active.map((l) =>
+    el(
+      "tr",
+      { "data-link-id": String(l.id) },
+      el("td", { text: l.note || "–" }),
+      el("td", { text: fmtDate(l.created_at) }),
+      el("td", { text: fmtDate(l.expires_at) }),
+      el(
+        "td",
+        { class: "actions" },
+        el("button", {
+          type: "button",
+          class: "danger",
+          "data-testid": `share-revoke-${l.id}`,
+          "aria-label": `Revoke ${linkLabel(l)}, expiring ${fmtDate(l.expires_at)}`,
+          text: "Revoke",
+          onclick: (ev) => revokeShareLink(l, ev.currentTarget),
+        }),
+      ),
+    ),
+  );
+  if (!rows.length) rows.push(el("tr", {}, el("td", { colspan: "4", class: "muted", text: "No active links." })));
+  $("#share-rows").replaceChildren(...rows);
+}
+
+async function revokeShareLink(link, button) {
+  button.disabled = true;
+  try {
+    await api("DELETE", `/api/share-links/${link.id}`);
+    shareMsg(`Revoked ${linkLabel(link)}: its watchers are disconnected within seconds.`);
+    if ($("#share-new").dataset.linkId === String(link.id)) $("#share-new").hidden = true;
+    await loadShareLinks();
+    $("#share-create").focus(); // the row (and its button) is gone
+  } catch (err) {
+    button.disabled = false;
+    shareMsg(`Could not revoke ${linkLabel(link)}: ${err.message}`, true);
+  }
+}
+
+$("#share-form").addEventListener("submit", async (ev) => {
+  ev.preventDefault();
+  const button = $("#share-create");
+  button.disabled = true;
+  shareMsg("Creating a link…");
+  try {
+    const body = { expires_in_s: Number($("#share-expiry").value), note: $("#share-note").value.trim() };
+    const link = await api("POST", `/api/sessions/${SID}/share-links`, body);
+    // The page shows the expiry to the watcher from the address (display only: the server decides).
+    const url = `${location.origin}${link.url}&exp=${Math.floor(parseTime(link.expires_at) / 1000)}`;
+    $("#share-url").value = url;
+    $("#share-new").dataset.linkId = String(link.id);
+    $("#share-new").hidden = false;
+    $("#share-note").value = "";
+    shareMsg(`Link created for ${linkLabel(link)}, expires ${fmtDate(link.expires_at)}. Copy it now: it is shown only once.`);
+    await loadShareLinks();
+    $("#share-url").focus();
+    $("#share-url").select();
+  } catch (err) {
+    shareMsg(`Could not create a link: ${err.message}`, true);
+  } finally {
+    button.disabled = false;
+  }
+});
+
+$("#share-copy").addEventListener("click", async () => {
+  const input = $("#share-url");
+  let ok = false;
+  try {
+    await navigator.clipboard.writeText(input.value);
+    ok = true;
+  } catch {
+    input.focus();
+    input.select();
+    ok = document.execCommand("copy"); // no clipboard API permission: the old way
+  }
+  shareMsg(ok ? "Link copied to the clipboard." : "Could not copy: the link is selected, press Ctrl+C.", !ok);
+});
+
+// --- watch-only mode (opened with ?share=TOKEN) ---------------------------------------------------------
+
+function applyWatchMode() {
+  document.body.dataset.share = "watch";
+  for (const sel of ["#export-csv", "#export-json", "#back", "#zero", "#zero-hint", "#zero-result", "#stop", "#start", "#share"]) {
+    $(sel).hidden = true;
+  }
+  $("#controls-h").textContent = "Zero pose (set by the clinician)";
+  const exp = Number(new URLSearchParams(location.search).get("exp"));
+  const until = Number.isFinite(exp) && exp > 0 ? `link expires at ${fmtDate(exp * 1000)}` : "until the link expires or is revoked";
+  $("#share-banner").textContent = `Watching a shared session (read-only), ${until}.`;
+  $("#share-banner").hidden = false;
+  shareEnded.handler = linkEnded;
+}
+
 // --- start-up ---------------------------------------------------------------------------------------
 
 async function main() {
@@ -495,6 +704,7 @@ async function main() {
     $("#page-error").textContent = "No session id in the address.";
     return;
   }
+  if (SHARE) applyWatchMode();
   $("#export-csv").href = `/api/sessions/${SID}/export.csv`;
   $("#export-csv").setAttribute("download", `session-${SID}.csv`);
   $("#export-json").href = `/api/sessions/${SID}/export.json`;
@@ -502,7 +712,7 @@ async function main() {
   const s = await api("GET", `/api/sessions/${SID}`);
   state.session = s;
   let subject = "";
-  if (s.subject_id !== null) {
+  if (s.subject_id !== null && !SHARE) {
     try {
       subject = ` · subject ${(await api("GET", `/api/subjects/${s.subject_id}`)).code}`;
     } catch {
@@ -513,10 +723,13 @@ async function main() {
   $("#title").textContent = `Session #${SID} · ${s.exercise}${subject} · ${fmtDate(s.started_at || s.created_at)}`;
   $("#source-kind").textContent = `(${s.source_kind === "replay" ? "uploaded recording" : s.source_kind})`;
   setStatus(s.status);
-  for (const e of await api("GET", `/api/sessions/${SID}/events`)) addEvent(e.kind, e.t, e.detail);
+  if (!SHARE) for (const e of await api("GET", `/api/sessions/${SID}/events`)) addEvent(e.kind, e.t, e.detail);
+  $("#share").hidden = !!SHARE || !SHAREABLE.has(s.status);
   if (s.status === "running") showLive();
   else await showResults();
   setInterval(healthTick, 250);
 }
 
-main().catch((err) => ($("#page-error").textContent = `Could not load session ${SID}: ${err.message}`));
+main().catch((err) => {
+  if (!state.ended) $("#page-error").textContent = `Could not load session ${SID}: ${err.message}`;
+});

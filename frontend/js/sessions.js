@@ -1,5 +1,5 @@
 // Sessions page: start a session (simulator / serial / upload), list subjects and sessions, ROM trends.
-import { $, api, el, fmt, fmtDate, uploadWithProgress, wsUrl } from "./api.js";
+import { $, api, el, fmt, fmtDate, parseTime, uploadWithProgress, wsUrl } from "./api.js";
 
 const NEW_SUBJECT = "__new__";
 const DAY = 86400;
@@ -7,6 +7,16 @@ const ENDED = new Set(["stopped", "completed", "failed"]);
 const form = $("#new-session");
 const errorBox = $("#form-error");
 let trendPlots = [];
+
+/** A share link (/?session=ID&share=TOKEN) opens that session's page in watch-only mode at once. */
+function shareTarget() {
+  const q = new URLSearchParams(location.search);
+  const sid = q.get("session");
+  if (!q.get("share") || !/^\d+$/.test(sid || "")) return null;
+  q.delete("session");
+  return `/sessions/${sid}?${q}`;
+}
+const SHARE_TARGET = shareTarget();
 
 function sourceKind() {
   return form.querySelector('input[name="source"]:checked').value;
@@ -159,7 +169,7 @@ function sessionRow(s) {
 function trendChart(container, sessions, title) {
   const done = sessions
     .filter((s) => s.rom_min_deg !== null && s.rom_max_deg !== null)
-    .map((s) => ({ t: Date.parse(s.started_at || s.created_at) / 1000, lo: s.rom_min_deg, hi: s.rom_max_deg }))
+    .map((s) => ({ t: parseTime(s.started_at || s.created_at) / 1000, lo: s.rom_min_deg, hi: s.rom_max_deg }))
     .sort((a, b) => a.t - b.t);
   if (done.length === 0) {
     container.append(el("p", { class: "muted", text: "ROM trend: no finished session yet." }));
@@ -243,7 +253,12 @@ async function load() {
   $("#list-status").textContent = sessions.length ? `${sessions.length} session(s)` : "No sessions yet: start one above.";
 }
 
-form.addEventListener("submit", submit);
-form.addEventListener("change", syncForm);
-syncForm();
-load().catch((err) => ($("#list-status").textContent = `Could not load the sessions: ${err.message}`));
+if (SHARE_TARGET) {
+  document.body.hidden = true;
+  location.replace(SHARE_TARGET); // no lists for a share link: never load them (nor go to the login page)
+} else {
+  form.addEventListener("submit", submit);
+  form.addEventListener("change", syncForm);
+  syncForm();
+  load().catch((err) => ($("#list-status").textContent = `Could not load the sessions: ${err.message}`));
+}
