@@ -1,0 +1,245 @@
+"""End to end: a viewer that stops reading (its TCP window closes) never slows the others.
+
+Real uvicorn, real worker processes, one simulated 100 Hz session, two reading ``websockets`` viewers and
+one STALLED viewer: a raw socket with a 4 KiB ``SO_RCVBUF`` (set before connecting, so the window it
+advertises stays tiny) that completes the WebSocket handshake and then never reads. The server's send
+path to it fills (kernel buffers, then the transport's write buffer, then the viewer's bounded hub queue),
+and from then on the hub drops that viewer's oldest messages. The test checks that
+
+- the reading viewers still get >= 95 % of the session's frames, with bounded latency;
+- the worker kept writing samples at ~100 Hz (``n_samples`` of the stored session grows);
+- the server really dropped for the stalled viewer: when it finally reads, the backlog stops at a low
+  frame index, then jumps (an ``index`` gap), and its ``status`` messages report ``dropped_messages > 0``
+  (the only place the server exposes a viewer's drop counters).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import base64
+import fcntl
+import hashlib
+import itertools
+import os
+import socket
+import struct
+import termios
+import time
+from dataclasses import dataclass, field
+from typing import Any
+from urllib.parse import urlsplit
+
+import httpx
+import numpy as np
+import orjson
+import websockets
+
+from app.services import wire
+from tests.e2e.conftest import LiveServer
+
+TARGET = 1200  # frames 0..1199: 12 s of the 100 Hz session
+WS_GUID = "258EAFA5-E914-47DA-95CA-C5AB0DC85B11"
+
+
+@dataclass
+class Reader:
+    indices: list[np.ndarray] = field(default_factory=list)
+    latencies: list[np.ndarray] = field(default_factory=list)
+    bytes_in: int = 0
+
+
+async def _read(url: str, out: Reader, *, timeout_s: float = 90.0) -> None:
+    """A normal viewer: read until frame ``TARGET - 1`` arrived (or the generous timeout)."""
+    async with websockets.connect(url, max_size=None) as ws:
+        end = time.monotonic() + timeout_s
+        while (left := end - time.monotonic()) > 0:
+            try:
+                msg = await asyncio.wait_for(ws.recv(), timeout=left)
+            except TimeoutError:
+                return
+            now = time.time()
+            out.bytes_in += len(msg)
+            if isinstance(msg, bytes) and msg[:4] == wire.TAG_ANGLES:
+                rec = wire.decode_angles(msg)
+                out.indices.append(rec["index"].astype(np.int64))
+                out.latencies.append(now - rec["t_wall"])
+                if int(rec["index"][-1]) >= TARGET - 1:
+                    return
+
+
+async def _handshake(url: str) -> socket.socket:
+    """Open a raw socket with a tiny receive buffer and complete the WebSocket handshake on it, reading
+    the server's answer byte by byte so that not one byte past the 101 response leaves the kernel."""
+    u = urlsplit(url)
+    assert u.hostname is not None and u.port is not None
+    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)  # before connect: fixes the window scale
+    # An Ethernet-sized MSS, as any client off this machine has. Over loopback the MSS is ~64 KiB, the
+    # kernel then grows the server's send buffer to its 4 MiB limit, and ~2.7 MB (all of the 12 s and
+    # more) sat in the kernel without one drop: the stall never reached the server's own send path.
+    sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_MAXSEG, 1460)
+    sock.setblocking(False)
+    loop = asyncio.get_running_loop()
+    await loop.sock_connect(sock, (u.hostname, u.port))
+    key = base64.b64encode(os.urandom(16)).decode()
+    request = (
+        f"GET {u.path}?{u.query} HTTP/1.1\r\nHost: {u.netloc}\r\nUpgrade: websocket\r\n"
+        f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n"
+    )  # no Sec-WebSocket-Extensions: the server sends it uncompressed, the most bytes per frame
+    await loop.sock_sendall(sock, request.encode())
+    head = b""
+    while not head.endswith(b"\r\n\r\n"):
+        byte = await asyncio.wait_for(loop.sock_recv(sock, 1), timeout=30)
+        assert byte, f"server closed during the handshake: {head!r}"
+        head += byte
+    assert head.startswith(b"HTTP/1.1 101"), head
+    accept = base64.b64encode(hashlib.sha1((key + WS_GUID).encode()).digest()).decode()
+    assert accept.encode() in head, head
+    return sock
+
+
+def _frames(buf: bytearray) -> list[tuple[int, bytes]]:
+    """Take the complete (unmasked, unfragmented) server frames off the front of ``buf``."""
+    out = []
+    while len(buf) >= 2:
+        b0, b1 = buf[0], buf[1]
+        assert b0 & 0x80 and b0 & 0x0F != 0, "fragmented frame"
+        assert not b1 & 0x80, "a server frame must not be masked"
+        n, off = b1 & 0x7F, 2
+        if n == 126:
+            if len(buf) < 4:
+                break
+            n, off = struct.unpack_from("!H", buf, 2)[0], 4
+        elif n == 127:
+            if len(buf) < 10:
+                break
+            n, off = struct.unpack_from("!Q", buf, 2)[0], 10
+        if len(buf) < off + n:
+            break
+        out.append((b0 & 0x0F, bytes(buf[off : off + n])))
+        del buf[: off + n]
+    return out
+
+
+@dataclass
+class Stalled:
+    queued_at_resume: int = 0  # bytes waiting in its kernel receive buffer when it starts reading
+    bytes_in: int = 0
+    indices: list[np.ndarray] = field(default_factory=list)
+    bytes_before_gap: int = 0  # bytes that left the server before its send path blocked
+    statuses: list[dict[str, Any]] = field(default_factory=list)
+
+
+async def _drain(sock: socket.socket, out: Stalled, *, timeout_s: float = 20.0) -> None:
+    """Read what the stalled viewer missed, until it is live again and a status message came after it."""
+    out.queued_at_resume = struct.unpack("i", fcntl.ioctl(sock, termios.FIONREAD, b"\0\0\0\0"))[0]
+    loop = asyncio.get_running_loop()
+    buf = bytearray()
+    last = -1
+    live = False
+    end = time.monotonic() + timeout_s
+    while (left := end - time.monotonic()) > 0:
+        try:
+            chunk = await asyncio.wait_for(loop.sock_recv(sock, 65536), timeout=left)
+        except TimeoutError:
+            return
+        if not chunk:
+            return
+        out.bytes_in += len(chunk)
+        buf.extend(chunk)
+        for opcode, payload in _frames(buf):
+            if opcode == 0x2 and payload[:4] == wire.TAG_ANGLES:
+                idx = wire.decode_angles(payload)["index"].astype(np.int64)
+                if out.bytes_before_gap == 0 and last >= 0 and idx[0] > last + 1:
+                    out.bytes_before_gap = out.bytes_in - len(chunk)
+                out.indices.append(idx)
+                last = int(idx[-1])
+                live = live or last >= TARGET
+            elif opcode == 0x1:
+                body = orjson.loads(payload)
+                if body.get("type") == "status":
+                    out.statuses.append(body)
+                    if live and body.get("viewer", {}).get("dropped_messages", 0) > 0:
+                        return
+            elif opcode == 0x8:
+                return
+
+
+async def _poll_samples(
+    c: httpx.AsyncClient, sid: int, stop: asyncio.Event, out: list[tuple[float, int]]
+) -> None:
+    while not stop.is_set():
+        r = await c.get(f"/api/sessions/{sid}")
+        r.raise_for_status()
+        out.append((time.monotonic(), int(r.json()["n_samples"])))
+        await asyncio.sleep(1.0)
+
+
+def test_stalled_viewer_does_not_slow_the_others(live_server: LiveServer) -> None:
+    with live_server.client() as c:
+        r = c.post("/api/sessions", json={"exercise": "squats", "source": {"kind": "simulator"}})
+        assert r.status_code == 201, r.text
+        sid = r.json()["id"]
+    url = live_server.ws(f"/ws/sessions/{sid}")
+
+    async def run() -> tuple[list[Reader], Stalled, list[tuple[float, int]], dict[str, Any]]:
+        async with httpx.AsyncClient(base_url=live_server.base, headers=live_server.headers, timeout=30) as c:
+            sock = await _handshake(url)
+            try:
+                readers = [Reader(), Reader()]
+                tasks = [asyncio.create_task(_read(url, rd)) for rd in readers]
+                await asyncio.sleep(0.5)  # all three subscribed before the first sample exists
+                r = await c.post(f"/api/sessions/{sid}/start")
+                assert r.status_code == 200, r.text
+                stop = asyncio.Event()
+                samples: list[tuple[float, int]] = []
+                poller = asyncio.create_task(_poll_samples(c, sid, stop, samples))
+                await asyncio.gather(*tasks)
+                stop.set()
+                await poller
+                stalled = Stalled()
+                await _drain(sock, stalled)  # the session still runs: the viewer catches up to live
+            finally:
+                sock.close()
+            stopped = (await c.post(f"/api/sessions/{sid}/stop")).json()
+        return readers, stalled, samples, stopped
+
+    readers, stalled, samples, stopped = asyncio.run(run())
+
+    # The reading viewers: complete enough and timely, although the third viewer never read.
+    for rd in readers:
+        print(
+            f"\nreading viewer: {len(np.unique(np.concatenate(rd.indices)))} frames, latency p50/p99/max ms"
+            f" {np.round(np.percentile(np.concatenate(rd.latencies), [50, 99, 100]) * 1e3, 1)}"
+        )
+        idx = np.unique(np.concatenate(rd.indices))
+        assert len(idx[idx < TARGET]) >= 0.95 * TARGET, (len(idx[idx < TARGET]), TARGET)
+        lat = np.concatenate(rd.latencies)
+        assert np.percentile(lat, 99) < 2.0, np.percentile(lat, [50, 99, 100])
+
+    # The worker kept writing samples at ~100 Hz (stored in 0.5 s chunks) the whole time.
+    (t0, n0), (t1, n1) = samples[1], samples[-1]
+    assert t1 - t0 >= 8.0, samples
+    rate = (n1 - n0) / (t1 - t0)
+    print(f"\nstored samples: {n0} -> {n1} in {t1 - t0:.1f} s = {rate:.1f} Hz")
+    assert 80.0 <= rate <= 120.0, (rate, samples)
+    assert all(b[1] >= a[1] for a, b in itertools.pairwise(samples))
+    assert stopped["n_samples"] >= TARGET
+
+    # The stalled viewer: the server's send path to it really filled, and the hub dropped for it only.
+    got = np.concatenate(stalled.indices)
+    output = readers[0].bytes_in  # what the session sent a reading viewer meanwhile (decompressed)
+    print(
+        f"\nstalled viewer: {stalled.queued_at_resume} B in its receive buffer after the stall,"
+        f" {stalled.bytes_before_gap} B arrived before its first index gap, {stalled.bytes_in} B in all;"
+        f" a reading viewer got {output} B ({TARGET} frames); stalled got {len(np.unique(got))} frames,"
+        f" index {int(got.min())}..{int(got.max())}; last status viewer counters:"
+        f" {stalled.statuses[-1].get('viewer') if stalled.statuses else None}"
+    )
+    assert np.all(np.diff(got) > 0)  # in order, never duplicated
+    assert 0 < stalled.bytes_before_gap < 0.5 * output  # blocked long before the session's output
+    missing = int(got.max() - got.min() + 1 - len(np.unique(got)))
+    assert missing >= 0.5 * TARGET, missing  # the hub dropped most of the stall for this viewer
+    counters = [s["viewer"] for s in stalled.statuses if "viewer" in s]
+    assert counters and counters[-1]["dropped_messages"] > 0 and counters[-1]["dropped_frames"] > 0
+    assert counters[-1]["dropped_frames"] >= 0.5 * TARGET
