@@ -172,3 +172,26 @@ def test_no_scene_for_a_session_that_is_not_live(client: TestClient) -> None:
 def test_the_3d_view_needs_a_login(client: TestClient, anon: TestClient) -> None:
     sid = _start(client)
     assert anon.get(f"/viser/{sid}/").status_code == 401
+
+
+def test_the_3d_view_relay_ends_when_its_share_link_is_revoked(
+    client: TestClient, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Access is re-checked while the relay runs, as on the session stream (close code 4401)."""
+    from app.api.routes import viser_proxy
+
+    monkeypatch.setattr(viser_proxy, "RECHECK_S", 0.2)
+    sid = _start(client)
+    link = client.post(f"/api/sessions/{sid}/share-links", json={"expires_in_s": 600}).json()
+    viewer = TestClient(client.app)  # no cookies: only the share token
+    protocol = f"viser-v{viser.__version__}"
+    with viewer.websocket_connect(f"/viser/{sid}?share={link['token']}", subprotocols=[protocol]) as ws:
+        assert len(ws.receive_bytes()) > 0
+        assert client.delete(f"/api/share-links/{link['id']}").status_code == 200
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            msg = ws.receive()
+            if msg["type"] == "websocket.close":
+                break
+        assert msg["type"] == "websocket.close" and msg["code"] == 4401, msg
+    assert client.post(f"/api/sessions/{sid}/stop").status_code == 200

@@ -16,9 +16,12 @@ from typing import Any
 import httpx
 import websockets
 from fastapi import APIRouter, HTTPException, Request, WebSocket, WebSocketDisconnect
+from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import RedirectResponse, Response
 from websockets.asyncio.client import ClientConnection, connect
 
+from app.api.deps import Principal, PrincipalDep
+from app.api.routes.ws import RECHECK_S
 from app.services.viewer import LegScene, SceneManager
 
 router = APIRouter(tags=["3-D view"], include_in_schema=False)
@@ -78,9 +81,20 @@ async def _to_browser(ws: WebSocket, upstream: ClientConnection) -> None:
             await ws.send_text(data)
 
 
+async def _recheck(ws: WebSocket, principal: Principal) -> None:
+    """Return (ending the relay) once the login is gone or the share link was revoked or expired,
+    as the session stream does: the access checked at the handshake must keep holding."""
+    while True:
+        await asyncio.sleep(RECHECK_S)
+        if not await run_in_threadpool(principal.still_valid, ws.app.state.engine):
+            with contextlib.suppress(RuntimeError, WebSocketDisconnect):
+                await ws.close(code=4401, reason="signed out, or the share link was revoked or expired")
+            return
+
+
 @router.websocket("/viser/{session_id}")
 @router.websocket("/viser/{session_id}/")
-async def viser_socket(ws: WebSocket, session_id: int) -> None:
+async def viser_socket(ws: WebSocket, session_id: int, principal: PrincipalDep) -> None:
     scene = await _scenes(ws.app).ensure(session_id)
     if scene is None:
         await ws.close(code=4404, reason=f"session {session_id} is not running")
@@ -98,7 +112,11 @@ async def viser_socket(ws: WebSocket, session_id: int) -> None:
         await ws.close(code=1011, reason="the 3-D view server is not reachable")
         return
     await ws.accept(subprotocol=upstream.subprotocol)
-    tasks = [asyncio.create_task(_to_upstream(ws, upstream)), asyncio.create_task(_to_browser(ws, upstream))]
+    tasks = [
+        asyncio.create_task(_to_upstream(ws, upstream)),
+        asyncio.create_task(_to_browser(ws, upstream)),
+        asyncio.create_task(_recheck(ws, principal)),
+    ]
     try:
         await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
     finally:
