@@ -1,37 +1,48 @@
-"""Load: N live sessions × M viewers over loopback for a bounded time, plus stalled viewers.
+"""Load: N live sessions × M viewers over loopback for a bounded time, plus really stalled viewers.
 
 Starts the real server (``python -m app``) on a free loopback port with a fresh SQLite file, signs in,
-creates N simulated 100 Hz sessions and attaches M binary WebSocket viewers to each, plus ``--stalled``
-viewers (on the first sessions) that connect and then never read, so their TCP buffers fill. Measures for
-``--seconds``, stops every session, then reports:
+creates N simulated 100 Hz sessions and spreads M binary WebSocket viewers per session over ``--clients``
+client processes (each with its own event loop, so one loop decoding every batch does not dominate the
+measurement); /healthz is probed from a process of its own. ``--stalled`` sessions also get one stalled
+viewer (``_stalled``: raw socket, 4 KiB SO_RCVBUF, Ethernet MSS, no reading for ``--stall-s``, then it
+catches up and stalls again), so the server's send path to it really fills and its hub queue drops.
+Measures for ``--seconds`` (wall-clock window shared by all processes), stops every session, reports:
 
 - server errors: HTTP 5xx answers, WebSocket errors, ERROR/Traceback lines in the server's log;
-- frames lost per viewer: gaps in the frame ``index`` each reading viewer received (max, total);
+- frames lost per reading viewer: gaps in the frame ``index`` it received in the window (max, total);
 - samples lost in storage: per session, samples expected from the stored time span at 100 Hz minus the
-  rows its CSV export holds, and ``n_samples`` vs the export;
-- latency p50/p99/max: receive time - the sample's ``t_wall``, for viewers on sessions with a stalled
-  viewer and for the others (a stalled viewer must not slow the others);
-- memory: RSS of the server and its pipeline hosts at the start and the end of the measurement.
+  rows its CSV export holds, ``n_samples`` vs the export, and the stored rate during the window;
+- latency p50/p99/max: receive time - the sample's ``t_wall``, also split into viewers on sessions with
+  a stalled viewer and the others (a stalled viewer must not slow the others);
+- memory: RSS of the server and its pipeline hosts at the start and the end of the window;
+- per stalled viewer: the server's drop counters for it (its last status message), the gaps it saw and
+  how many bytes left the server in each stall before the first gap.
 
-    python benchmarks/load.py --sessions 20 --viewers 5 --seconds 60 --stalled 4
+    python benchmarks/load.py --sessions 20 --viewers 5 --stalled 4 --seconds 60
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import base64
+import multiprocessing as mp
 import os
 import platform
 import socket
+import struct
 import subprocess
 import sys
 import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
+from urllib.parse import urlsplit
 
 import httpx
 import numpy as np
+import orjson
 import websockets
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -63,11 +74,14 @@ def _rss_mb(root_pid: int) -> float:
     return total / 1024
 
 
+WS_GUID = "258EAFA5-E914-47DA-95CA-C5AB0DC85B11"
+
+
 @dataclass
 class Viewer:
     session: int
     near_stalled: bool
-    latencies: list[float] = field(default_factory=list)
+    latencies: list[np.ndarray] = field(default_factory=list)
     indices: list[np.ndarray] = field(default_factory=list)
     errors: int = 0
 
@@ -78,63 +92,169 @@ class Viewer:
         return int(idx.max() - idx.min() + 1 - len(idx))
 
 
-async def _view(url: str, v: Viewer, stop: asyncio.Event, measuring: asyncio.Event) -> None:
+async def _view(url: str, v: Viewer, t_start: float, t_end: float) -> None:
+    """A reading viewer: keeps the frames that arrive between ``t_start`` and ``t_end`` (wall clock)."""
     try:
         async with websockets.connect(url, max_size=None) as ws:
-            while not stop.is_set():
+            while (now := time.time()) < t_end:
                 try:
-                    msg = await asyncio.wait_for(ws.recv(), timeout=0.5)
+                    msg = await asyncio.wait_for(ws.recv(), timeout=min(0.5, t_end - now))
                 except TimeoutError:
                     continue
                 now = time.time()
-                if isinstance(msg, bytes) and msg[:4] == wire.TAG_ANGLES and measuring.is_set():
+                if isinstance(msg, bytes) and msg[:4] == wire.TAG_ANGLES and t_start <= now < t_end:
                     rec = wire.decode_angles(msg)
-                    v.latencies.extend((now - rec["t_wall"]).tolist())
-                    v.indices.append(rec["index"].copy())
+                    v.latencies.append(((now - rec["t_wall"]) * 1e3).astype(np.float32))
+                    v.indices.append(rec["index"].astype(np.int64))
     except (OSError, websockets.WebSocketException):
         v.errors += 1
 
 
-async def _stalled(url: str, stop: asyncio.Event, v: Viewer) -> None:
-    """Connect, then stop reading from the socket until ``stop``: its buffers fill and the server's sends
-    to this viewer block. Afterwards read what is left: the gaps in ``index`` show the server dropped
-    frames for this viewer only (proof that it really stalled)."""
-    sock = socket.socket()
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)  # before connecting: a small window
+@dataclass
+class Stalled:
+    session: int
+    stalls: int = 0
+    frames: int = 0
+    lost: int = 0  # index gaps in what it received
+    bytes_in: int = 0
+    blocked_after: list[int] = field(default_factory=list)  # bytes per stall before its first gap
+    dropped_messages: int = 0  # the server's own counters for this viewer (its last status message)
+    dropped_frames: int = 0
+    close_code: int | None = None
+    errors: int = 0
+
+
+def _frames(buf: bytearray) -> list[tuple[int, bytes]]:
+    """Take the complete (unmasked, unfragmented) server frames off the front of ``buf``."""
+    out = []
+    while len(buf) >= 2:
+        n, off = buf[1] & 0x7F, 2
+        if n == 126:
+            if len(buf) < 4:
+                break
+            n, off = struct.unpack_from("!H", buf, 2)[0], 4
+        elif n == 127:
+            if len(buf) < 10:
+                break
+            n, off = struct.unpack_from("!Q", buf, 2)[0], 10
+        if len(buf) < off + n:
+            break
+        out.append((buf[0] & 0x0F, bytes(buf[off : off + n])))
+        del buf[: off + n]
+    return out
+
+
+def _pong(payload: bytes) -> bytes:
+    mask = os.urandom(4)
+    return bytes([0x8A, 0x80 | len(payload)]) + mask + bytes(b ^ mask[i % 4] for i, b in enumerate(payload))
+
+
+async def _stalled(url: str, st: Stalled, t_end: float, stall_s: float) -> None:
+    """A viewer whose TCP window closes: a raw socket with a 4 KiB ``SO_RCVBUF`` and an Ethernet MSS (set
+    before connecting; over loopback's ~64 KiB MSS the kernel grows the server's send buffer to 4 MiB and
+    swallows the whole stall) that completes the handshake, then does not read for ``stall_s``. Then it
+    reads until it is live again (a frame < 1 s old) and has a status message with the server's drop
+    counters for it, answering pings, and stalls again, until ``t_end``. Stalls are shorter than the
+    server's keepalive (ping every 20 s, 20 s to answer), which disconnects a viewer that stays silent."""
+    u = urlsplit(url)
+    assert u.hostname is not None and u.port is not None
+    loop = asyncio.get_running_loop()
+    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_MAXSEG, 1460)
     sock.setblocking(False)
     try:
-        await asyncio.get_running_loop().sock_connect(
-            sock, ("127.0.0.1", int(url.split(":")[2].split("/")[0]))
+        await loop.sock_connect(sock, (u.hostname, u.port))
+        key = base64.b64encode(os.urandom(16)).decode()
+        await loop.sock_sendall(
+            sock,
+            (
+                f"GET {u.path}?{u.query} HTTP/1.1\r\nHost: {u.netloc}\r\nUpgrade: websocket\r\n"
+                f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n"
+            ).encode(),
         )
-        async with websockets.connect(url, sock=sock, max_size=None, max_queue=1) as ws:
-            ws.transport.pause_reading()
-            await stop.wait()
-            ws.transport.resume_reading()
-            end = time.monotonic() + 3.0  # the session still runs: read its backlog and a little more
-            while time.monotonic() < end:
-                try:
-                    msg = await asyncio.wait_for(ws.recv(), timeout=1.0)
-                except TimeoutError:
-                    break
-                if isinstance(msg, bytes) and msg[:4] == wire.TAG_ANGLES:
-                    v.indices.append(wire.decode_angles(msg)["index"].copy())
-    except (OSError, websockets.WebSocketException):
-        v.errors += 1
+        head = b""
+        while not head.endswith(b"\r\n\r\n"):  # byte by byte: nothing past the 101 leaves the kernel
+            byte = await asyncio.wait_for(loop.sock_recv(sock, 1), timeout=30)
+            if not byte:
+                raise OSError("closed during the handshake")
+            head += byte
+        if not head.startswith(b"HTTP/1.1 101"):
+            raise OSError(head.decode(errors="replace").splitlines()[0])
+        buf, last = bytearray(), -1
+        while time.time() < t_end:
+            await asyncio.sleep(min(stall_s, max(0.0, t_end - time.time())))
+            st.stalls += 1
+            got, gap_at, live, counted = 0, 0, False, False
+            deadline = time.monotonic() + 30.0
+            while not (live and counted) and time.monotonic() < deadline:
+                chunk = await asyncio.wait_for(loop.sock_recv(sock, 65536), timeout=30)
+                if not chunk:
+                    raise OSError("server closed the connection")
+                got += len(chunk)
+                buf.extend(chunk)
+                for opcode, payload in _frames(buf):
+                    if opcode == 0x2 and payload[:4] == wire.TAG_ANGLES:
+                        rec = wire.decode_angles(payload)
+                        idx = rec["index"].astype(np.int64)
+                        if last >= 0 and idx[0] > last + 1:
+                            st.lost += int(idx[0] - last - 1)
+                            gap_at = gap_at or got - len(chunk)
+                        st.frames += len(idx)
+                        last = int(idx[-1])
+                        live = live or time.time() - float(rec["t_wall"][-1]) < 1.0
+                    elif opcode == 0x1:
+                        body = orjson.loads(payload)
+                        if body.get("type") == "status" and "viewer" in body:
+                            st.dropped_messages = body["viewer"]["dropped_messages"]
+                            st.dropped_frames = body["viewer"]["dropped_frames"]
+                            counted = live
+                    elif opcode == 0x9:
+                        await loop.sock_sendall(sock, _pong(payload))
+                    elif opcode == 0x8:
+                        st.close_code = struct.unpack("!H", payload[:2])[0] if len(payload) >= 2 else 1005
+                        raise OSError(f"server closed the WebSocket ({st.close_code})")
+            st.bytes_in += got
+            st.blocked_after.append(gap_at)
+    except (OSError, TimeoutError):
+        st.errors += 1
+    finally:
+        sock.close()
 
 
-async def _probe(c: httpx.AsyncClient, stop: asyncio.Event, out: list[float], codes: list[int]) -> None:
-    while not stop.is_set():
-        t0 = time.perf_counter()
-        try:
-            r = await c.get("/healthz")
-            codes.append(r.status_code)
-            out.append(time.perf_counter() - t0)
-        except httpx.HTTPError:
-            codes.append(599)
-        await asyncio.sleep(0.2)
+def _client_main(
+    url_t: str, viewers: list[Viewer], stalled: list[Stalled], t_start: float, t_end: float, stall_s: float
+) -> tuple[list[Viewer], list[Stalled]]:
+    """One client process: its share of the reading and stalled viewers on its own event loop."""
+
+    async def go() -> None:
+        tasks = [_view(url_t.format(v.session), v, t_start, t_end) for v in viewers]
+        tasks += [_stalled(url_t.format(s.session), s, t_end, stall_s) for s in stalled]
+        await asyncio.gather(*tasks)
+
+    asyncio.run(go())
+    return viewers, stalled
 
 
-async def run(args: argparse.Namespace) -> dict[str, object]:
+def _probe_main(base: str, t_start: float, t_end: float) -> tuple[list[float], list[int]]:
+    """/healthz every 0.2 s during the measurement, in a process of its own."""
+    out: list[float] = []
+    codes: list[int] = []
+    with httpx.Client(base_url=base, timeout=60) as c:
+        time.sleep(max(0.0, t_start - time.time()))
+        while time.time() < t_end:
+            t0 = time.perf_counter()
+            try:
+                r = c.get("/healthz")
+                codes.append(r.status_code)
+                out.append(time.perf_counter() - t0)
+            except httpx.HTTPError:
+                codes.append(599)
+            time.sleep(0.2)
+    return out, codes
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
     port = _free_port()
     data = tempfile.mkdtemp(prefix="knee-load-")
     log_path = Path(data) / "server.log"
@@ -154,49 +274,59 @@ async def run(args: argparse.Namespace) -> dict[str, object]:
     base = f"http://127.0.0.1:{port}"
     codes: list[int] = []
     try:
-        async with httpx.AsyncClient(base_url=base, timeout=60) as c:
+        with httpx.Client(base_url=base, timeout=60) as c:
             deadline = time.monotonic() + 90
             while True:
                 try:
-                    if all(h["alive"] for h in (await c.get("/healthz")).json()["hosts"]):
+                    if all(h["alive"] for h in c.get("/healthz").json()["hosts"]):
                         break
                 except httpx.HTTPError:
                     pass
                 if time.monotonic() > deadline:
                     raise RuntimeError("server did not come up")
-                await asyncio.sleep(0.2)
-            r = await c.post("/api/auth/login", json={"username": ADMIN, "password": PASSWORD})
+                time.sleep(0.2)
+            r = c.post("/api/auth/login", json={"username": ADMIN, "password": PASSWORD})
             token = r.json()["access_token"]
             c.headers["Authorization"] = f"Bearer {token}"
-            await asyncio.sleep(2.0)
+            time.sleep(2.0)
             sids = []
             for _ in range(args.sessions):
-                r = await c.post("/api/sessions?start=true", json={"exercise": "squats"})
+                r = c.post("/api/sessions?start=true", json={"exercise": "squats"})
                 codes.append(r.status_code)
                 sids.append(r.json()["id"])
             stalled_sids = set(sids[: args.stalled])
-            stop, measuring = asyncio.Event(), asyncio.Event()
             viewers = [Viewer(sid, sid in stalled_sids) for sid in sids for _ in range(args.viewers)]
-            ws = f"ws://127.0.0.1:{port}/ws/sessions/{{}}?token={token}"
-            tasks = [asyncio.create_task(_view(ws.format(v.session), v, stop, measuring)) for v in viewers]
-            stalled = [Viewer(sid, True) for sid in stalled_sids]
-            tasks += [asyncio.create_task(_stalled(ws.format(v.session), stop, v)) for v in stalled]
-            probes: list[float] = []
-            tasks.append(asyncio.create_task(_probe(c, stop, probes, codes)))
-            await asyncio.sleep(args.warmup)
-            rss0, t0 = _rss_mb(proc.pid), time.monotonic()
-            measuring.set()
-            await asyncio.sleep(args.seconds)
-            measuring.clear()
-            rss1, t1 = _rss_mb(proc.pid), time.monotonic()
-            stop.set()
-            await asyncio.gather(*tasks, return_exceptions=True)
+            stalled = [Stalled(sid) for sid in sids[: args.stalled]]
+            url_t = f"ws://127.0.0.1:{port}/ws/sessions/{{}}?token={token}"
+            k = args.clients
+            t_start = time.time() + args.connect_s + args.warmup
+            t_end = t_start + args.seconds
+            ctx = mp.get_context("spawn")
+            with ctx.Pool(k + 1) as pool:
+                jobs = [
+                    pool.apply_async(
+                        _client_main, (url_t, viewers[i::k], stalled[i::k], t_start, t_end, args.stall_s)
+                    )
+                    for i in range(k)
+                ]
+                probe = pool.apply_async(_probe_main, (base, t_start, t_end))
+                time.sleep(max(0.0, t_start - time.time()))
+                rss0 = _rss_mb(proc.pid)
+                n0 = {sid: c.get(f"/api/sessions/{sid}").json()["n_samples"] for sid in sids}
+                time.sleep(max(0.0, t_end - time.time()))
+                rss1 = _rss_mb(proc.pid)
+                n1 = {sid: c.get(f"/api/sessions/{sid}").json()["n_samples"] for sid in sids}
+                results = [j.get(timeout=args.seconds + 600) for j in jobs]
+                probes, probe_codes = probe.get(timeout=120)
+            codes += probe_codes
+            viewers = [v for vs, _ in results for v in vs]
+            stalled = [st for _, sts in results for st in sts]
             lost_storage, n_mismatch = [], 0
             for sid in sids:
-                r = await c.post(f"/api/sessions/{sid}/stop")
+                r = c.post(f"/api/sessions/{sid}/stop")
                 codes.append(r.status_code)
                 n_samples = r.json()["n_samples"]
-                export = await c.get(f"/api/sessions/{sid}/export.csv")
+                export = c.get(f"/api/sessions/{sid}/export.csv")
                 codes.append(export.status_code)
                 t = np.array([float(line.split(",", 1)[0]) for line in export.text.splitlines()[1:]])
                 expected = round((t[-1] - t[0]) * 100.0) + 1
@@ -208,39 +338,47 @@ async def run(args: argparse.Namespace) -> dict[str, object]:
         log.close()
     text = log_path.read_text(errors="replace")
     log_errors = sum(1 for line in text.splitlines() if line.startswith("ERROR") or "Traceback" in line)
-    reading = viewers
-    near = np.concatenate([np.asarray(v.latencies) for v in reading if v.near_stalled] or [np.zeros(0)]) * 1e3
-    far = (
-        np.concatenate([np.asarray(v.latencies) for v in reading if not v.near_stalled] or [np.zeros(0)])
-        * 1e3
-    )
+
+    def lat(vs: list[Viewer]) -> np.ndarray:
+        return np.concatenate([a for v in vs for a in v.latencies] or [np.zeros(0, np.float32)])
+
+    near, far = lat([v for v in viewers if v.near_stalled]), lat([v for v in viewers if not v.near_stalled])
     allv = np.concatenate([near, far])
-    lost = [v.lost() for v in reading]
+    lost = [v.lost() for v in viewers]
+    received = [sum(len(i) for i in v.indices) for v in viewers]
+    rates = [(n1[sid] - n0[sid]) / args.seconds for sid in sids]
 
     def pct(a: np.ndarray, q: float) -> float:
         return float(np.percentile(a, q)) if len(a) else float("nan")
 
     return {
         "sessions": args.sessions,
-        "viewers": len(reading),
-        "stalled": len(stalled_sids),
-        "seconds": t1 - t0,
-        "frames_per_s": sum(len(v.latencies) for v in reading) / (t1 - t0),
+        "viewers": len(viewers),
+        "stalled": len(stalled),
+        "seconds": args.seconds,
+        "frames_per_s": sum(received) / args.seconds,
         "http_5xx": sum(1 for x in codes if x >= 500),
-        "ws_errors": sum(v.errors for v in reading),
+        "ws_errors": sum(v.errors for v in viewers),
         "log_errors": log_errors,
         "lost_max": max(lost),
         "lost_total": sum(lost),
+        "lost_pct": 100.0 * sum(lost) / max(1, sum(lost) + sum(received)),
         "storage_lost_total": int(sum(lost_storage)),
         "storage_lost_max": int(max(lost_storage)),
         "n_samples_mismatch": n_mismatch,
+        "store_hz_min": min(rates),
+        "store_hz_mean": float(np.mean(rates)),
         "p50": pct(allv, 50),
         "p99": pct(allv, 99),
         "max": float(allv.max()) if len(allv) else float("nan"),
+        "p50_near_stalled": pct(near, 50),
         "p99_near_stalled": pct(near, 99),
+        "p50_other": pct(far, 50),
         "p99_other": pct(far, 99),
+        "lost_near_stalled": sum(v.lost() for v in viewers if v.near_stalled),
+        "lost_other": sum(v.lost() for v in viewers if not v.near_stalled),
         "healthz_p99": pct(np.asarray(probes) * 1e3, 99),
-        "stalled_lost": [(v.lost(), sum(len(i) for i in v.indices), v.errors) for v in stalled],
+        "stalled_list": stalled,
         "rss0": rss0,
         "rss1": rss1,
     }
@@ -250,33 +388,57 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sessions", type=int, default=20)
     ap.add_argument("--viewers", type=int, default=5, help="reading viewers per session")
-    ap.add_argument("--stalled", type=int, default=4, help="sessions that also get one never-reading viewer")
+    ap.add_argument("--stalled", type=int, default=4, help="sessions that also get one stalled viewer")
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--warmup", type=float, default=5.0)
+    ap.add_argument("--connect-s", type=float, default=5.0, help="time the client processes get to connect")
+    ap.add_argument("--stall-s", type=float, default=15.0, help="how long a stalled viewer does not read")
+    ap.add_argument("--clients", type=int, default=4, help="client processes the viewers are spread over")
     ap.add_argument("--workers", type=int, default=2, help="KNEE_WORKER_PROCESSES")
     args = ap.parse_args()
-    r = asyncio.run(run(args))
-    print(
-        f"# {platform.node()} · {platform.machine()} · {os.cpu_count()} cores · Python "
-        f"{platform.python_version()} · workers {args.workers} · {r['seconds']:.0f} s after {args.warmup:.0f} s warm-up"
+    r = run(args)
+    cpu = next(
+        (
+            line.split(":", 1)[1].strip()
+            for line in Path("/proc/cpuinfo").read_text().splitlines()
+            if line.startswith("model name")
+        ),
+        platform.processor(),
     )
     print(
-        "| sessions | reading viewers | stalled viewers | frames/s | HTTP 5xx | WS errors | log errors |"
-        " frames lost/viewer max | frames lost total | storage lost (samples) | n_samples ≠ export |"
-        " p50 ms | p99 ms | max ms | p99 near stalled ms | p99 others ms | /healthz p99 ms | RSS start→end MB |"
+        f"# {platform.node()} · {cpu} · nproc {os.cpu_count()} · Python {platform.python_version()} ·"
+        f" workers {args.workers} · {args.clients} client processes + 1 /healthz process ·"
+        f" {r['seconds']:.0f} s after {args.warmup:.0f} s warm-up · stalls of {args.stall_s:.0f} s"
     )
-    print("|" + "---|" * 18)
+    print(
+        "| sessions | reading viewers | stalled viewers | frames/s delivered | HTTP 5xx | WS errors | log errors |"
+        " frames lost/viewer max | frames lost total (%) | storage lost (samples) | n_samples ≠ export |"
+        " stored Hz/session min (mean) | p50 ms | p99 ms | max ms | /healthz p99 ms | RSS start→end MB |"
+    )
+    print("|" + "---|" * 17)
     print(
         f"| {r['sessions']} | {r['viewers']} | {r['stalled']} | {r['frames_per_s']:.0f} | {r['http_5xx']} |"
-        f" {r['ws_errors']} | {r['log_errors']} | {r['lost_max']} | {r['lost_total']} |"
+        f" {r['ws_errors']} | {r['log_errors']} | {r['lost_max']} | {r['lost_total']} ({r['lost_pct']:.2f} %) |"
         f" {r['storage_lost_total']} (max {r['storage_lost_max']}/session) | {r['n_samples_mismatch']} |"
-        f" {r['p50']:.1f} | {r['p99']:.1f} | {r['max']:.1f} | {r['p99_near_stalled']:.1f} | {r['p99_other']:.1f} |"
-        f" {r['healthz_p99']:.1f} | {r['rss0']:.0f} → {r['rss1']:.0f} |",
-        flush=True,
+        f" {r['store_hz_min']:.1f} ({r['store_hz_mean']:.1f}) | {r['p50']:.1f} | {r['p99']:.1f} | {r['max']:.1f} |"
+        f" {r['healthz_p99']:.1f} | {r['rss0']:.0f} → {r['rss1']:.0f} |"
     )
     print(
-        f"\nstalled viewers (frames the server dropped for it, frames it got after resuming, errors): {r['stalled_lost']}"
+        f"\nviewers on sessions with a stalled viewer: p50 {r['p50_near_stalled']:.1f} ms, p99"
+        f" {r['p99_near_stalled']:.1f} ms, frames lost {r['lost_near_stalled']}; other sessions' viewers: p50"
+        f" {r['p50_other']:.1f} ms, p99 {r['p99_other']:.1f} ms, frames lost {r['lost_other']}"
     )
+    print(
+        "\n| stalled viewer (session) | stalls | server dropped messages / frames | index gaps seen |"
+        " frames received | bytes before the first gap per stall | close code | errors |"
+    )
+    print("|" + "---|" * 8)
+    for st in r["stalled_list"]:
+        print(
+            f"| {st.session} | {st.stalls} | {st.dropped_messages} / {st.dropped_frames} | {st.lost} | {st.frames} |"
+            f" {st.blocked_after} | {st.close_code} | {st.errors} |",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":
