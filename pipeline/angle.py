@@ -169,6 +169,15 @@ def quat_to_matrix(q: FloatArray, r: FloatArray) -> None:
 
 
 @nb.njit(cache=True)
+def rotz_matrix(angle: float, rz: FloatArray) -> None:
+    """rz (3, 3) := rotation by ``angle`` (rad) about the earth's vertical z."""
+    c, s = math.cos(angle), math.sin(angle)
+    rz[0, 0], rz[0, 1], rz[0, 2] = c, -s, 0.0
+    rz[1, 0], rz[1, 1], rz[1, 2] = s, c, 0.0
+    rz[2, 0], rz[2, 1], rz[2, 2] = 0.0, 0.0, 1.0
+
+
+@nb.njit(cache=True)
 def _matvec(r: FloatArray, v: FloatArray, out: FloatArray) -> None:
     for i in range(3):
         out[i] = r[i, 0] * v[0] + r[i, 1] * v[1] + r[i, 2] * v[2]
@@ -302,11 +311,7 @@ def apply_zero_request(
     rz = np.empty((3, 3))
     quat_to_matrix(zq[ZQ1], r0)
     quat_to_matrix(zq[ZQ2], r2)
-    dl = st[A_DELTA_FULL]
-    c, s = math.cos(dl), math.sin(dl)
-    rz[0, 0], rz[0, 1], rz[0, 2] = c, -s, 0.0
-    rz[1, 0], rz[1, 1], rz[1, 2] = s, c, 0.0
-    rz[2, 0], rz[2, 1], rz[2, 2] = 0.0, 0.0, 1.0
+    rotz_matrix(st[A_DELTA_FULL], rz)
     j2s = st[A_SIGN] * j2
     alpha_0 = eq39_angle(r0, rz @ r2, j1, j2s, np.empty((6, 3)))
     st[A_BIAS] = -math.degrees(st[A_FLEX] * alpha_0)
@@ -451,11 +456,7 @@ def angle_step(
 ) -> int:  # fmt: skip
     """Eq. 3.9 + zero pose + flexion sign + gyro fusion; writes st[A_ALPHA] (rad) and st[A_BIAS] (deg)."""
     events = 0
-    dl = st[A_DELTA_FULL]
-    c, s = math.cos(dl), math.sin(dl)
-    rz[0, 0], rz[0, 1], rz[0, 2] = c, -s, 0.0
-    rz[1, 0], rz[1, 1], rz[1, 2] = s, c, 0.0
-    rz[2, 0], rz[2, 1], rz[2, 2] = 0.0, 0.0, 1.0
+    rotz_matrix(st[A_DELTA_FULL], rz)
     r2c[:, :] = rz @ r2
     # j2's sign from the 3-D agreement of the two earth axes
     h1, h2 = work[0], work[1]

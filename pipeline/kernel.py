@@ -28,6 +28,7 @@ from pipeline.angle import (
     is_still,
     note_reinitialisation,
     quat_to_matrix,
+    rotz_matrix,
     track_zero_pose,
 )
 from pipeline.axis.model import SEEL
@@ -106,10 +107,7 @@ def run_block(
             mag_recent, work,
         )  # fmt: skip
         if thesis:
-            c, s = math.cos(kst[A_DELTA_FULL]), math.sin(kst[A_DELTA_FULL])
-            rz[0, 0], rz[0, 1], rz[0, 2] = c, -s, 0.0
-            rz[1, 0], rz[1, 1], rz[1, 2] = s, c, 0.0
-            rz[2, 0], rz[2, 1], rz[2, 2] = 0.0, 0.0, 1.0
+            rotz_matrix(kst[A_DELTA_FULL], rz)
             r2c[:, :] = rz @ r2
             r12 = r1.T @ r2c  # sensor 2 -> sensor 1
             for i in range(3):
