@@ -108,8 +108,12 @@ def params_json(params: Any) -> dict[str, Any]:
     return {k: _jsonable(v) for k, v in dataclasses.asdict(params).items()}
 
 
-def build_source(spec: dict[str, Any], exercise: str) -> Source:
-    """The source a session's ``source`` spec describes (validated by the API before it gets here)."""
+def build_source(spec: dict[str, Any], exercise: str, *, default_seed: int | None = None) -> Source:
+    """The source a session's ``source`` spec describes (validated by the API before it gets here).
+
+    A simulator without its own seed takes ``default_seed`` (the session's), so a session can be
+    replayed exactly from what is stored.
+    """
     kind = spec.get("kind")
     if kind == "simulator":
         from pipeline.simulate import LiveSimulator, SimParams
@@ -118,7 +122,8 @@ def build_source(spec: dict[str, Any], exercise: str) -> Source:
             "-", "_"
         )  # the API's "knee-extension" is the simulator's "knee_extension"
         params = SimParams(exercise=sim_exercise, rate_hz=float(spec.get("rate_hz", 100.0)))  # type: ignore[arg-type]
-        sim = LiveSimulator(params, rng=np.random.default_rng(spec.get("seed")))
+        seed = spec.get("seed")
+        sim = LiveSimulator(params, rng=np.random.default_rng(seed if seed is not None else default_seed))
         return IteratorSource(iter(sim), kind="simulator", realtime=True)
     if kind == "replay":
         from pipeline.recording import read_csv
@@ -142,7 +147,7 @@ class LiveSession:
         params = build_params(spec.get("params", {}))
         self.params = params_json(params)
         self.pipe = KneePipeline(params, rng=np.random.default_rng(self.seed))
-        self.source = build_source(spec["source"], spec.get("exercise", "free"))
+        self.source = build_source(spec["source"], spec.get("exercise", "free"), default_seed=self.seed)
         self.index = 0
         self.frames: list[tuple[Any, ...]] = []
         self.last_t = math.nan

@@ -217,7 +217,8 @@ class SessionManager:
         """Start the worker of a 'created' session (the caller has checked the status)."""
         assert row.id is not None
         sid = row.id
-        seed = row.seed if row.seed is not None else int(np.random.default_rng().integers(2**31))
+        # a session without a seed of its own gets its id: its pipeline (and simulator) are repeatable
+        seed = row.seed if row.seed is not None else sid
         params = params_json(build_params(row.params))  # ValueError: the caller reports 422
         spec = {
             "source": row.source,
