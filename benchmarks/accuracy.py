@@ -15,8 +15,6 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import math
-import os
-import platform
 import shlex
 import subprocess
 import sys
@@ -32,6 +30,7 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
+from benchmarks.machine import machine, shared_data
 from pipeline import PipelineParams, process
 from pipeline.recording import read_csv
 from pipeline.simulate import Exercise, SimParams, simulate
@@ -56,29 +55,12 @@ REFERENCE_MEDIAN_VQF_HC = 1.23
 SETTLE_S = 10.0
 
 
-def shared_data() -> Path:
-    env = os.environ.get("KNEE_SHARED_DATA")
-    return Path(env) if env else REPO.parent / "shared" / "data"
-
-
 def fmt(x: float, digits: int = 2, unit: str = "") -> str:
     return "—" if not math.isfinite(x) else f"{x:.{digits}f}{unit}"
 
 
 def fmt_s(x: float) -> str:
     return "never" if not math.isfinite(x) else f"{x:.1f} s"
-
-
-def machine() -> str:
-    model = "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{os.cpu_count()} CPU(s) (nproc), {model}, {platform.system()} {platform.machine()}"
 
 
 def git_commit() -> str:

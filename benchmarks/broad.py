@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
-import os
 import platform
 import shlex
 import subprocess
@@ -33,6 +32,7 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
+from benchmarks.machine import machine, shared_data
 from pipeline.orientation import DEFAULT_FILTER, make_orientation_filter
 from pipeline.orientation.metrics import OrientationErrors, orientation_errors
 
@@ -58,23 +58,6 @@ REFERENCE_AHRS_AQUA_9D = {
     "34_disturbed_attached_magnet_3cm": 2.55,
 }
 VARIANTS: tuple[tuple[str, bool], ...] = (("aqua", True), ("aqua", False), ("vqf", True), ("vqf", False))
-
-
-def shared_data() -> Path:
-    env = os.environ.get("KNEE_SHARED_DATA")
-    return Path(env) if env else REPO.parent / "shared" / "data"
-
-
-def machine() -> str:
-    model = "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{os.cpu_count()} CPU(s) (nproc), {model}, {platform.system()} {platform.machine()}"
 
 
 def git_commit() -> str:
