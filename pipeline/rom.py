@@ -91,15 +91,3 @@ def rom_restart(st: FloatArray) -> None:
     st[R_MAX] = -math.inf
     st[R_PHASE] = 0.0
     st[R_STARTED] = 0.0
-
-
-def rom_of_series(
-    angle_deg: FloatArray, valid: NDArray[np.bool_], params: RomParams | None = None
-) -> FloatArray:
-    """Offline helper: (N,) rep ROM at the sample each repetition completes (NaN elsewhere)."""
-    cfg = (params or RomParams()).to_array()
-    st = new_rom_state()
-    out = np.full(angle_deg.shape[0], np.nan)
-    for k in range(angle_deg.shape[0]):
-        out[k] = rom_step(cfg, st, float(angle_deg[k]), bool(valid[k]), bool(valid[k]))
-    return out
