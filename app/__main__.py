@@ -6,13 +6,19 @@ import logging
 
 import uvicorn
 
-from app.core.config import get_settings
+from app.core.config import UVICORN_OPTIONS, get_settings
 
 
 def main() -> None:
     settings = get_settings()
     logging.basicConfig(level=settings.log_level.upper(), format="%(levelname)s %(name)s: %(message)s")
-    uvicorn.run("app.main:app", host=settings.host, port=settings.port, log_level=settings.log_level)
+    uvicorn.run(
+        "app.main:app",
+        host=settings.host,
+        port=settings.port,
+        log_level=settings.log_level,
+        **UVICORN_OPTIONS,
+    )
 
 
 if __name__ == "__main__":

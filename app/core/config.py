@@ -4,10 +4,16 @@ from __future__ import annotations
 
 from functools import lru_cache
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 from pydantic import Field, SecretStr, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+UVICORN_OPTIONS: dict[str, Any] = {"ws_per_message_deflate": False}
+"""Keyword arguments for ``uvicorn.run``/``uvicorn.Config`` wherever the app is served (``python -m app``,
+the end-to-end tests). No permessage-deflate: the binary frame batches hardly compress (float64 fields),
+and compressing every message once per viewer took ~80 % of the event loop at 20 sessions × 5 viewers
+(py-spy, BENCHMARKS.md "Load"); the ~20 KB/s a viewer receives needs no compression."""
 
 
 class Settings(BaseSettings):

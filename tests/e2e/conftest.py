@@ -21,7 +21,7 @@ import httpx
 import pytest
 import uvicorn
 
-from app.core.config import Settings
+from app.core.config import UVICORN_OPTIONS, Settings
 from app.main import create_app
 
 ADMIN_USER = "admin"
@@ -82,7 +82,9 @@ def run_server(tmp_path: Path, *, worker_processes: int = 2) -> Iterator[LiveSer
         admin_password=ADMIN_PASSWORD,  # type: ignore[arg-type]
     )
     server = uvicorn.Server(
-        uvicorn.Config(create_app(settings), host="127.0.0.1", port=port, log_level="warning")
+        uvicorn.Config(
+            create_app(settings), host="127.0.0.1", port=port, log_level="warning", **UVICORN_OPTIONS
+        )
     )
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()

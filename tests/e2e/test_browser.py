@@ -28,7 +28,7 @@ import pytest
 import uvicorn
 from pydantic import SecretStr
 
-from app.core.config import Settings
+from app.core.config import UVICORN_OPTIONS, Settings
 from app.main import create_app
 from pipeline.recording import write_csv
 from tests.app.conftest import small_recording
@@ -103,7 +103,9 @@ def _dashboard_server(tmp_path: Path) -> Iterator[Dashboard]:
             update={"admin_user": ADMIN_USER, "admin_password": SecretStr(ADMIN_PASSWORD)}
         )
     app = create_app(settings)
-    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
+    server = uvicorn.Server(
+        uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", **UVICORN_OPTIONS)
+    )
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()
     deadline = time.monotonic() + 60
