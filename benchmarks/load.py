@@ -14,6 +14,10 @@ Measures for ``--seconds`` (wall-clock window shared by all processes), stops ev
   rows its CSV export holds, ``n_samples`` vs the export, and the stored rate during the window;
 - latency p50/p99/max: receive time - the sample's ``t_wall``, also split into viewers on sessions with
   a stalled viewer and the others (a stalled viewer must not slow the others);
+- storage lag: every ``--lag-poll-s`` a process of its own reads the SQLite file (read-only) for each
+  session's newest stored sample; lag = poll time - the wall-clock arrival of that sample (its session
+  time plus the session's ``t_wall - t`` offset, seen by a viewer). It is what a ``kill -9`` at that
+  instant would lose, including samples the pipeline host has not processed yet; max per session;
 - memory: RSS of the server and its pipeline hosts at the start and the end of the window;
 - per stalled viewer: the server's drop counters for it (its last status message), the gaps it saw and
   how many bytes left the server in each stall before the first gap.
@@ -30,6 +34,7 @@ import multiprocessing as mp
 import os
 import platform
 import socket
+import sqlite3
 import struct
 import subprocess
 import sys
@@ -84,6 +89,7 @@ class Viewer:
     latencies: list[np.ndarray] = field(default_factory=list)
     indices: list[np.ndarray] = field(default_factory=list)
     errors: int = 0
+    wall_offset: float | None = None  # t_wall - t of its session's samples (the simulator is paced)
 
     def lost(self) -> int:
         if not self.indices:
@@ -104,6 +110,8 @@ async def _view(url: str, v: Viewer, t_start: float, t_end: float) -> None:
                 now = time.time()
                 if isinstance(msg, bytes) and msg[:4] == wire.TAG_ANGLES and t_start <= now < t_end:
                     rec = wire.decode_angles(msg)
+                    if v.wall_offset is None:
+                        v.wall_offset = float(rec["t_wall"][0] - rec["t"][0])
                     v.latencies.append(((now - rec["t_wall"]) * 1e3).astype(np.float32))
                     v.indices.append(rec["index"].astype(np.int64))
     except (OSError, websockets.WebSocketException):
@@ -254,6 +262,34 @@ def _probe_main(base: str, t_start: float, t_end: float) -> tuple[list[float], l
     return out, codes
 
 
+_NEWEST_STORED = """
+SELECT c.session_id, substr(c.data, (c.count - 1) * 8 + 1, 8)
+FROM sample_chunks AS c
+JOIN (SELECT session_id, MAX(seq) AS seq FROM sample_chunks GROUP BY session_id) AS m
+  ON m.session_id = c.session_id AND m.seq = c.seq
+"""
+
+
+def _storage_main(
+    db_path: str, t_start: float, t_end: float, period: float
+) -> list[tuple[float, int, float]]:
+    """``(poll wall time, session id, session time of its newest stored sample)`` every ``period`` s.
+
+    Reads the server's SQLite file read-only (WAL: never blocks the writer). A chunk's data starts with
+    its float64 sample times (``app.models``), so the last one is the newest stored sample."""
+    out: list[tuple[float, int, float]] = []
+    db = sqlite3.connect(f"file:{db_path}?mode=ro", uri=True, timeout=30)
+    try:
+        time.sleep(max(0.0, t_start - time.time()))
+        while (now := time.time()) < t_end:
+            rows = db.execute(_NEWEST_STORED).fetchall()
+            out += [(now, int(sid), struct.unpack("<d", raw)[0]) for sid, raw in rows]
+            time.sleep(max(0.0, now + period - time.time()))
+    finally:
+        db.close()
+    return out
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
     port = _free_port()
     data = tempfile.mkdtemp(prefix="knee-load-")
@@ -302,7 +338,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             t_start = time.time() + args.connect_s + args.warmup
             t_end = t_start + args.seconds
             ctx = mp.get_context("spawn")
-            with ctx.Pool(k + 1) as pool:
+            with ctx.Pool(k + 2) as pool:
                 jobs = [
                     pool.apply_async(
                         _client_main, (url_t, viewers[i::k], stalled[i::k], t_start, t_end, args.stall_s)
@@ -310,14 +346,19 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                     for i in range(k)
                 ]
                 probe = pool.apply_async(_probe_main, (base, t_start, t_end))
+                db_path = str(Path(data) / "kneetrack.db")
+                lag_job = pool.apply_async(_storage_main, (db_path, t_start, t_end, args.lag_poll_s))
                 time.sleep(max(0.0, t_start - time.time()))
                 rss0 = _rss_mb(proc.pid)
+                load0 = os.getloadavg()[0]
                 n0 = {sid: c.get(f"/api/sessions/{sid}").json()["n_samples"] for sid in sids}
                 time.sleep(max(0.0, t_end - time.time()))
                 rss1 = _rss_mb(proc.pid)
+                load1 = os.getloadavg()[0]
                 n1 = {sid: c.get(f"/api/sessions/{sid}").json()["n_samples"] for sid in sids}
                 results = [j.get(timeout=args.seconds + 600) for j in jobs]
                 probes, probe_codes = probe.get(timeout=120)
+                lag_polls = lag_job.get(timeout=120)
             codes += probe_codes
             viewers = [v for vs, _ in results for v in vs]
             stalled = [st for _, sts in results for st in sts]
@@ -347,6 +388,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     lost = [v.lost() for v in viewers]
     received = [sum(len(i) for i in v.indices) for v in viewers]
     rates = [(n1[sid] - n0[sid]) / args.seconds for sid in sids]
+    offsets = {v.session: v.wall_offset for v in viewers if v.wall_offset is not None}
+    lag_by_sid: dict[int, float] = {}
+    for now, sid, t_stored in lag_polls:
+        if sid in offsets:
+            lag_by_sid[sid] = max(lag_by_sid.get(sid, 0.0), now - (offsets[sid] + t_stored))
+    lags = [lag_by_sid.get(sid, float("nan")) for sid in sids]
 
     def pct(a: np.ndarray, q: float) -> float:
         return float(np.percentile(a, q)) if len(a) else float("nan")
@@ -368,6 +415,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "n_samples_mismatch": n_mismatch,
         "store_hz_min": min(rates),
         "store_hz_mean": float(np.mean(rates)),
+        "storage_lag_max": float(np.nanmax(lags)) if lag_by_sid else float("nan"),
+        "storage_lag_median": float(np.nanmedian(lags)) if lag_by_sid else float("nan"),
+        "storage_lag_over_1s": sum(1 for x in lags if x > 1.0),
         "p50": pct(allv, 50),
         "p99": pct(allv, 99),
         "max": float(allv.max()) if len(allv) else float("nan"),
@@ -379,6 +429,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "lost_other": sum(v.lost() for v in viewers if not v.near_stalled),
         "healthz_p99": pct(np.asarray(probes) * 1e3, 99),
         "stalled_list": stalled,
+        "load": (load0, load1),
         "rss0": rss0,
         "rss1": rss1,
     }
@@ -395,6 +446,7 @@ def main() -> None:
     ap.add_argument("--stall-s", type=float, default=15.0, help="how long a stalled viewer does not read")
     ap.add_argument("--clients", type=int, default=4, help="client processes the viewers are spread over")
     ap.add_argument("--workers", type=int, default=2, help="KNEE_WORKER_PROCESSES")
+    ap.add_argument("--lag-poll-s", type=float, default=0.1, help="how often the storage lag is read")
     args = ap.parse_args()
     r = run(args)
     cpu = next(
@@ -408,19 +460,23 @@ def main() -> None:
     print(
         f"# {platform.node()} · {cpu} · nproc {os.cpu_count()} · Python {platform.python_version()} ·"
         f" workers {args.workers} · {args.clients} client processes + 1 /healthz process ·"
-        f" {r['seconds']:.0f} s after {args.warmup:.0f} s warm-up · stalls of {args.stall_s:.0f} s"
+        f" {r['seconds']:.0f} s after {args.warmup:.0f} s warm-up · stalls of {args.stall_s:.0f} s ·"
+        f" load average (1 min) {r['load'][0]:.1f} at the start, {r['load'][1]:.1f} at the end of the window"
     )
     print(
         "| sessions | reading viewers | stalled viewers | frames/s delivered | HTTP 5xx | WS errors | log errors |"
         " frames lost/viewer max | frames lost total (%) | storage lost (samples) | n_samples ≠ export |"
-        " stored Hz/session min (mean) | p50 ms | p99 ms | max ms | /healthz p99 ms | RSS start→end MB |"
+        " stored Hz/session min (mean) | max storage lag s (median of session maxima) |"
+        " sessions with storage lag > 1 s | p50 ms | p99 ms | max ms | /healthz p99 ms | RSS start→end MB |"
     )
-    print("|" + "---|" * 17)
+    print("|" + "---|" * 19)
     print(
         f"| {r['sessions']} | {r['viewers']} | {r['stalled']} | {r['frames_per_s']:.0f} | {r['http_5xx']} |"
         f" {r['ws_errors']} | {r['log_errors']} | {r['lost_max']} | {r['lost_total']} ({r['lost_pct']:.2f} %) |"
         f" {r['storage_lost_total']} (max {r['storage_lost_max']}/session) | {r['n_samples_mismatch']} |"
-        f" {r['store_hz_min']:.1f} ({r['store_hz_mean']:.1f}) | {r['p50']:.1f} | {r['p99']:.1f} | {r['max']:.1f} |"
+        f" {r['store_hz_min']:.1f} ({r['store_hz_mean']:.1f}) |"
+        f" {r['storage_lag_max']:.2f} ({r['storage_lag_median']:.2f}) | {r['storage_lag_over_1s']} |"
+        f" {r['p50']:.1f} | {r['p99']:.1f} | {r['max']:.1f} |"
         f" {r['healthz_p99']:.1f} | {r['rss0']:.0f} → {r['rss1']:.0f} |"
     )
     print(
