@@ -11,7 +11,8 @@ Measures for ``--seconds`` (wall-clock window shared by all processes), stops ev
 - server errors: HTTP 5xx answers, WebSocket errors, ERROR/Traceback lines in the server's log;
 - frames lost per reading viewer: gaps in the frame ``index`` it received in the window (max, total);
 - samples lost in storage: per session, samples expected from the stored time span at 100 Hz minus the
-  rows its CSV export holds, ``n_samples`` vs the export, and the stored rate during the window;
+  rows its CSV export holds, ``n_samples`` vs the export, and the stored rate during the window (stored
+  samples counted in the SQLite file at the start and the end of the window);
 - latency p50/p99/max: receive time - the sample's ``t_wall``, also split into viewers on sessions with
   a stalled viewer and the others (a stalled viewer must not slow the others);
 - storage lag: every ``--lag-poll-s`` a process of its own reads the SQLite file (read-only) for each
@@ -270,21 +271,37 @@ JOIN (SELECT session_id, MAX(seq) AS seq FROM sample_chunks GROUP BY session_id)
 """
 
 
-def _storage_main(
-    db_path: str, t_start: float, t_end: float, period: float
-) -> list[tuple[float, int, float]]:
-    """``(poll wall time, session id, session time of its newest stored sample)`` every ``period`` s.
+_STORED_COUNTS = "SELECT session_id, SUM(count) FROM sample_chunks GROUP BY session_id"
 
-    Reads the server's SQLite file read-only (WAL: never blocks the writer). A chunk's data starts with
-    its float64 sample times (``app.models``), so the last one is the newest stored sample."""
-    out: list[tuple[float, int, float]] = []
+
+@dataclass
+class StoragePolls:
+    lag: list[
+        tuple[float, int, float]
+    ]  # (poll wall time, session id, session time of its newest stored sample)
+    counts: list[tuple[float, dict[int, int]]]  # (wall time, stored samples per session) at start and end
+
+
+def _storage_main(db_path: str, t_start: float, t_end: float, period: float) -> StoragePolls:
+    """The newest stored sample of every session every ``period`` s, stored counts at both ends.
+
+    Reads the server's SQLite file read-only (WAL: never blocks the writer), not the REST API (whose
+    answers take seconds when the CPUs are saturated). A chunk's data starts with its float64 sample
+    times (``app.models``), so the last one is the newest stored sample."""
+    out = StoragePolls([], [])
     db = sqlite3.connect(f"file:{db_path}?mode=ro", uri=True, timeout=30)
+
+    def counts() -> None:
+        out.counts.append((time.time(), {int(a): int(b) for a, b in db.execute(_STORED_COUNTS)}))
+
     try:
         time.sleep(max(0.0, t_start - time.time()))
+        counts()
         while (now := time.time()) < t_end:
             rows = db.execute(_NEWEST_STORED).fetchall()
-            out += [(now, int(sid), struct.unpack("<d", raw)[0]) for sid, raw in rows]
+            out.lag += [(now, int(sid), struct.unpack("<d", raw)[0]) for sid, raw in rows]
             time.sleep(max(0.0, now + period - time.time()))
+        counts()
     finally:
         db.close()
     return out
@@ -351,14 +368,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 time.sleep(max(0.0, t_start - time.time()))
                 rss0 = _rss_mb(proc.pid)
                 load0 = os.getloadavg()[0]
-                n0 = {sid: c.get(f"/api/sessions/{sid}").json()["n_samples"] for sid in sids}
                 time.sleep(max(0.0, t_end - time.time()))
                 rss1 = _rss_mb(proc.pid)
                 load1 = os.getloadavg()[0]
-                n1 = {sid: c.get(f"/api/sessions/{sid}").json()["n_samples"] for sid in sids}
                 results = [j.get(timeout=args.seconds + 600) for j in jobs]
                 probes, probe_codes = probe.get(timeout=120)
-                lag_polls = lag_job.get(timeout=120)
+                polls = lag_job.get(timeout=120)
             codes += probe_codes
             viewers = [v for vs, _ in results for v in vs]
             stalled = [st for _, sts in results for st in sts]
@@ -387,10 +402,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     allv = np.concatenate([near, far])
     lost = [v.lost() for v in viewers]
     received = [sum(len(i) for i in v.indices) for v in viewers]
-    rates = [(n1[sid] - n0[sid]) / args.seconds for sid in sids]
+    (w0, n0), (w1, n1) = polls.counts
+    rates = [(n1.get(sid, 0) - n0.get(sid, 0)) / (w1 - w0) for sid in sids]
     offsets = {v.session: v.wall_offset for v in viewers if v.wall_offset is not None}
     lag_by_sid: dict[int, float] = {}
-    for now, sid, t_stored in lag_polls:
+    for now, sid, t_stored in polls.lag:
         if sid in offsets:
             lag_by_sid[sid] = max(lag_by_sid.get(sid, 0.0), now - (offsets[sid] + t_stored))
     lags = [lag_by_sid.get(sid, float("nan")) for sid in sids]
