@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
 from typing import Any
 
-from sqlalchemy import delete, func, update
+from sqlalchemy import Table, bindparam, delete, func, insert, update
 from sqlalchemy.exc import IntegrityError
 from sqlmodel import Session, col, select
 
@@ -158,16 +159,43 @@ def delete_session(db: Session, session_id: int) -> None:
 # --- chunks and events ------------------------------------------------------------------------------
 
 
-def add_chunk(
-    db: Session, session_id: int, *, seq: int, t0: float, count: int, raw: bytes, angle: bytes, has_mag: bool
-) -> None:
-    """Store one raw chunk and its angle chunk together and bump the session's sample count."""
-    db.add(SampleChunk(session_id=session_id, seq=seq, t0=t0, count=count, data=raw))
-    db.add(AngleChunk(session_id=session_id, seq=seq, t0=t0, count=count, data=angle))
-    values: dict[str, Any] = {"n_samples": KneeSession.n_samples + count}
-    if has_mag:
-        values["has_mag"] = True
-    db.exec(update(KneeSession).where(col(KneeSession.id) == session_id).values(**values))
+@dataclass(frozen=True, slots=True)
+class ChunkRow:
+    """One raw chunk and its angle chunk, as the pipeline host stores them (layouts in ``app.models``)."""
+
+    session_id: int
+    seq: int
+    t0: float
+    count: int
+    raw: bytes
+    angle: bytes
+    has_mag: bool
+
+
+def add_chunks(db: Session, chunks: Sequence[ChunkRow]) -> None:
+    """Store many chunks (any sessions) in one transaction: the raw and angle rows, each session's
+    ``n_samples`` bumped by its chunks' counts (and ``has_mag`` set). Core ``executemany`` statements,
+    no ORM objects: this runs in the pipeline host, once per tick with chunks."""
+    if not chunks:
+        return
+    rows = [{"session_id": c.session_id, "seq": c.seq, "t0": c.t0, "count": c.count} for c in chunks]
+    db.execute(insert(SampleChunk), [{**r, "data": c.raw} for r, c in zip(rows, chunks, strict=True)])
+    db.execute(insert(AngleChunk), [{**r, "data": c.angle} for r, c in zip(rows, chunks, strict=True)])
+    per_session: dict[int, list[int]] = {}
+    for c in chunks:
+        n_mag = per_session.setdefault(c.session_id, [0, 0])
+        n_mag[0] += c.count
+        n_mag[1] |= c.has_mag
+    sessions: Table = KneeSession.__table__  # type: ignore[attr-defined]
+    bump = (
+        update(sessions)
+        .where(sessions.c.id == bindparam("sid"))
+        .values(n_samples=sessions.c.n_samples + bindparam("n"))
+    )
+    db.execute(bump, [{"sid": sid, "n": n} for sid, (n, _) in per_session.items()])
+    mag = [sid for sid, (_, m) in per_session.items() if m]
+    if mag:
+        db.execute(update(KneeSession).where(col(KneeSession.id).in_(mag)).values(has_mag=True))
     db.commit()
 
 

@@ -11,10 +11,15 @@ commands in: ``("start", sid, spec)``, ``("stop", sid)``, ``("zero_pose", sid, r
 
 results out, one list of messages per tick:
 ``("frames", sid, bytes)`` (``wire.FRAME_DTYPE`` records), ``("particles", sid, t, bytes)``,
-``("chunk", sid, seq, t0, count, raw, angle, has_mag)`` (layouts in ``app.models``),
-``("event", sid, t, kind, detail)``, ``("status", sid, counters)``, ``("started", sid, info)``,
+``("event", sid, t, kind, detail)``, ``("status", sid, counters, storage)``, ``("started", sid, info)``,
 ``("ended", sid, status, summary, reason)`` with status "stopped", "completed" or "failed",
-``("reply", request_id, ok, value)``.
+``("reply", request_id, ok, value)``, ``("store_error", sid | None, reason, dropped_samples)``.
+
+Raw samples do not go to the server: the host stores them itself (``app.services.storage``), in ≤ 1 s
+chunks written at least every ``CHUNK_MAX_WALL_S``, before it hands over the tick's results. ``storage``
+in the status message: ``stored_samples``, ``lag_s`` (now minus the arrival of the newest stored
+sample: what a crash now would lose) and ``lag_max_s`` (the largest lag just before a write, since the
+session started).
 
 A failing session (its source or pipeline raises) ends as "failed" with the reason; the others go on.
 """
@@ -33,8 +38,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from app.crud import ChunkRow
 from app.services import wire
 from app.services.sources import IteratorSource, ReplaySource, SerialSource, Source
+from app.services.storage import ChunkStore
 
 TICK_S = 0.01
 FRAME_FLUSH_S = 0.04  # angle batches at 25 Hz
@@ -137,11 +144,12 @@ def build_source(spec: dict[str, Any], exercise: str, *, default_seed: int | Non
 class LiveSession:
     """One session inside a host: source → pipeline → batched frames, chunks, events."""
 
-    def __init__(self, sid: int, spec: dict[str, Any], out: list[Any]) -> None:
+    def __init__(self, sid: int, spec: dict[str, Any], out: list[Any], store: ChunkStore) -> None:
         from pipeline import KneePipeline
 
         self.sid = sid
         self.out = out
+        self.store = store
         seed = spec.get("seed")
         self.seed = int(seed) if seed is not None else int(np.random.default_rng().integers(2**31))
         params = build_params(spec.get("params", {}))
@@ -153,7 +161,12 @@ class LiveSession:
         self.last_t = math.nan
         self.raw: list[np.ndarray] = []
         self.raw_t: list[float] = []
+        self.raw_wall_last = math.nan
         self.angle: list[tuple[float, float]] = []
+        self.first_wall = math.nan  # arrival of the session's first sample
+        self.stored_wall = math.nan  # arrival of its newest stored sample
+        self.stored_samples = 0
+        self.storage_lag_max = 0.0
         self.chunk_seq = 0
         self.chunk_has_mag = False
         now = time.time()
@@ -208,6 +221,9 @@ class LiveSession:
             )
         )
         self.raw_t.append(s.t)
+        self.raw_wall_last = t_wall
+        if math.isnan(self.first_wall):
+            self.first_wall = t_wall
         self.angle.append((f.angle_deg, f.axis_spread_deg))
         for ev in f.events:
             self.out.append(("event", self.sid, f.t, str(ev), {"angle_deg": _finite_or_none(f.angle_deg)}))
@@ -224,19 +240,16 @@ class LiveSession:
             t = np.asarray(self.raw_t, dtype="<f8")
             data = np.asarray(self.raw, dtype="<f4")
             angle = np.asarray(self.angle, dtype="<f4")
-            raw = t.tobytes() + data.tobytes()
-            self.out.append(
-                (
-                    "chunk",
-                    self.sid,
-                    self.chunk_seq,
-                    float(t[0]),
-                    len(t),
-                    raw,
-                    angle.tobytes(),
-                    self.chunk_has_mag,
-                )
+            chunk = ChunkRow(
+                session_id=self.sid,
+                seq=self.chunk_seq,
+                t0=float(t[0]),
+                count=len(t),
+                raw=t.tobytes() + data.tobytes(),
+                angle=angle.tobytes(),
+                has_mag=self.chunk_has_mag,
             )
+            self.store.add(chunk, self.raw_wall_last)
             self.chunk_seq += 1
             self.raw, self.raw_t, self.angle = [], [], []
             self.chunk_has_mag = False
@@ -250,8 +263,26 @@ class LiveSession:
         self.out.append(("particles", self.sid, self.last_t, arr.tobytes()))
         self.last_particles = now
 
+    def stored(self, t_wall_last: float, count: int, now: float) -> None:
+        """Chunks up to the sample that arrived at ``t_wall_last`` are committed (``count`` samples)."""
+        since = self.stored_wall if math.isfinite(self.stored_wall) else self.first_wall
+        if math.isfinite(since):
+            self.storage_lag_max = max(self.storage_lag_max, now - since)
+        self.stored_wall = t_wall_last if math.isnan(self.stored_wall) else max(t_wall_last, self.stored_wall)
+        self.stored_samples += count
+
+    def storage_status(self, now: float) -> dict[str, Any]:
+        since = self.stored_wall if math.isfinite(self.stored_wall) else self.first_wall
+        unstored = self.index > self.stored_samples
+        return {
+            "stored_samples": self.stored_samples,
+            "lag_s": max(0.0, now - since) if unstored and math.isfinite(since) else 0.0,
+            "lag_max_s": self.storage_lag_max,
+        }
+
     def send_status(self, now: float) -> None:
-        self.out.append(("status", self.sid, {"samples": self.index, **self.source.counters()}))
+        counters = {"samples": self.index, **self.source.counters()}
+        self.out.append(("status", self.sid, counters, self.storage_status(now)))
         self.last_status = now
 
     def finish(self) -> dict[str, Any]:
@@ -287,9 +318,11 @@ def _reason(err: BaseException) -> str:
     return f"{type(err).__name__}: {err}{where}"
 
 
-def run_host(commands: QueueLike, results: QueueLike, *, parent_pid: int | None = None) -> None:
+def run_host(
+    commands: QueueLike, results: QueueLike, store: ChunkStore, *, parent_pid: int | None = None
+) -> None:
     """The host loop; returns on ``("shutdown",)``, or once ``parent_pid`` is no longer our parent, after
-    ending every session as "stopped"."""
+    ending every session as "stopped". ``store`` writes the sessions' chunks."""
     sessions: dict[int, LiveSession] = {}
     next_tick = time.monotonic()
     running = True
@@ -303,7 +336,7 @@ def run_host(commands: QueueLike, results: QueueLike, *, parent_pid: int | None 
                 cmd = commands.get(timeout=timeout) if timeout > 0 else commands.get(block=False)
             except queue.Empty:
                 break
-            running = _command(cmd, sessions, out)
+            running = _command(cmd, sessions, out, store)
             if not running:
                 break
         next_tick = max(next_tick + TICK_S, time.monotonic())
@@ -321,6 +354,7 @@ def run_host(commands: QueueLike, results: QueueLike, *, parent_pid: int | None 
             except Exception as err:
                 _fail(live, err, out)
                 del sessions[sid]
+        _store(store, sessions, out)
         if out:
             results.put(list(out))
             out.clear()
@@ -329,7 +363,17 @@ def run_host(commands: QueueLike, results: QueueLike, *, parent_pid: int | None 
             out.append(("ended", sid, "stopped", live.finish(), None))
         except Exception as err:
             _fail(live, err, out)
+    _store(store, sessions, out)
     results.put(list(out))
+
+
+def _store(store: ChunkStore, sessions: dict[int, LiveSession], out: list[Any]) -> None:
+    """Commit the tick's chunks before its results leave (so "ended" follows its last chunk)."""
+    now = time.time()
+    for sid, (t_wall, count) in store.flush(out, now=now).items():
+        live = sessions.get(sid)
+        if live is not None:
+            live.stored(t_wall, count, now)
 
 
 def _fail(live: LiveSession, err: BaseException, out: list[Any]) -> None:
@@ -341,14 +385,16 @@ def _fail(live: LiveSession, err: BaseException, out: list[Any]) -> None:
     out.append(("ended", live.sid, "failed", summary, _reason(err)))
 
 
-def _command(cmd: tuple[Any, ...], sessions: dict[int, LiveSession], out: list[Any]) -> bool:
+def _command(
+    cmd: tuple[Any, ...], sessions: dict[int, LiveSession], out: list[Any], store: ChunkStore
+) -> bool:
     op = cmd[0]
     if op == "shutdown":
         return False
     if op == "start":
         sid, spec = cmd[1], cmd[2]
         try:
-            live = LiveSession(sid, spec, out)
+            live = LiveSession(sid, spec, out, store)
         except Exception as err:
             out.append(("ended", sid, "failed", {}, _reason(err)))
             return True
@@ -374,8 +420,9 @@ def _command(cmd: tuple[Any, ...], sessions: dict[int, LiveSession], out: list[A
     return True
 
 
-def host_process_main(commands: QueueLike, results: QueueLike) -> None:
-    """Entry point of a host process (spawned); warms the pipeline up before the first session."""
+def host_process_main(commands: QueueLike, results: QueueLike, database_url: str) -> None:
+    """Entry point of a host process (spawned); warms the pipeline up before the first session and
+    stores chunks through its own engine on ``database_url``."""
     # Ctrl-C / SIGTERM reach the whole process group; the server stops its hosts itself ("shutdown"),
     # after stopping their sessions cleanly, so a host ignores them. It exits if the server vanishes.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -384,4 +431,6 @@ def host_process_main(commands: QueueLike, results: QueueLike) -> None:
         import pipeline  # noqa: F401  (import cost paid now, not at the first session)
     finally:
         results.put([("ready",)])
-    run_host(commands, results, parent_pid=os.getppid())
+    from app.core.db import make_engine
+
+    run_host(commands, results, ChunkStore(lambda: make_engine(database_url)), parent_pid=os.getppid())

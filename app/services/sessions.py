@@ -3,7 +3,10 @@
 The server process never runs a pipeline itself unless ``worker_processes`` is 0. Each host (see
 ``app.services.host``) serves several sessions; new sessions go to the host with the fewest. A reader
 thread per host takes the host's result batches off its queue, hands frames to the hub on the event
-loop and DB work to the single ``DbWriter`` thread (so chunk, event and summary writes stay in order).
+loop and DB work to the single ``DbWriter`` thread (so event and summary writes stay in order). Raw
+samples never pass through here: each host stores its sessions' chunks itself (``app.services.storage``)
+before it sends the tick's results, so a busy server process cannot delay storage and a session's
+"ended" always follows its last chunk.
 A host process that dies takes only its own sessions down (marked failed) and is restarted.
 
 All public methods are thread-safe: routes call them from the threadpool, the WebSocket from the loop.
@@ -32,6 +35,7 @@ from app.models import KneeSession, SessionStatus
 from app.services import wire
 from app.services.host import build_params, host_process_main, params_json, run_host
 from app.services.hub import AnglesMessage, Hub, Message, ParticlesMessage, TextMessage
+from app.services.storage import ChunkStore
 
 log = logging.getLogger(__name__)
 
@@ -89,15 +93,19 @@ class _Live:
     ended: concurrent.futures.Future[str] = dataclasses.field(default_factory=concurrent.futures.Future)
     latest: dict[str, Any] = dataclasses.field(default_factory=dict)
     counters: dict[str, Any] = dataclasses.field(default_factory=dict)
+    storage: dict[str, Any] = dataclasses.field(default_factory=dict)
     stopping: bool = False
 
 
 class _Host:
     """One pipeline host (a spawned process, or a thread when ``in_thread``) and its reader thread."""
 
-    def __init__(self, name: str, *, in_thread: bool, on_batch: Callable[[_Host, list[Any]], None]) -> None:
+    def __init__(
+        self, name: str, *, in_thread: bool, engine: Engine, on_batch: Callable[[_Host, list[Any]], None]
+    ) -> None:
         self.name = name
         self.in_thread = in_thread
+        self.engine = engine
         self.on_batch = on_batch
         self.sessions: set[int] = set()
         self._closing = threading.Event()
@@ -110,15 +118,19 @@ class _Host:
             self.commands: Any = queue.Queue()
             self.results: Any = queue.Queue()
             self.worker: threading.Thread | multiprocessing.process.BaseProcess = threading.Thread(
-                target=run_host, args=(self.commands, self.results), name=self.name, daemon=True
+                target=run_host,
+                args=(self.commands, self.results, ChunkStore(lambda: self.engine)),
+                name=self.name,
+                daemon=True,
             )
             self.ready.set()
         else:
             ctx = multiprocessing.get_context("spawn")
             self.commands = ctx.Queue()
             self.results = ctx.Queue()
+            url = self.engine.url.render_as_string(hide_password=False)
             self.worker = ctx.Process(
-                target=host_process_main, args=(self.commands, self.results), name=self.name, daemon=True
+                target=host_process_main, args=(self.commands, self.results, url), name=self.name, daemon=True
             )
         self.worker.start()
         self.reader = threading.Thread(target=self._read, name=f"{self.name}-reader", daemon=True)
@@ -187,9 +199,15 @@ class SessionManager:
         self._live: dict[int, _Live] = {}
         self._replies: dict[int, concurrent.futures.Future[float]] = {}
         self._req = itertools.count(1)
+        url = engine.url
+        if worker_processes and url.get_backend_name() == "sqlite" and url.database in (None, "", ":memory:"):
+            raise ValueError(
+                f"database {url!s}: worker processes store samples themselves and cannot share an"
+                " in-memory SQLite database; use a file, or KNEE_WORKER_PROCESSES=0"
+            )
         n = max(worker_processes, 1)
         self.hosts = [
-            _Host(f"knee-host-{i}", in_thread=worker_processes == 0, on_batch=self._on_batch)
+            _Host(f"knee-host-{i}", in_thread=worker_processes == 0, engine=engine, on_batch=self._on_batch)
             for i in range(n)
         ]
 
@@ -208,7 +226,12 @@ class SessionManager:
             live = self._live.get(session_id)
             if live is None:
                 return None
-            return {**live.latest, "source": dict(live.counters), "viewers": self.hub_viewers(session_id)}
+            return {
+                **live.latest,
+                "source": dict(live.counters),
+                "storage": dict(live.storage),
+                "viewers": self.hub_viewers(session_id),
+            }
 
     def hub_viewers(self, session_id: int) -> int:
         return self.hub.viewer_count(session_id)
@@ -315,13 +338,9 @@ class SessionManager:
                     live.latest = _latest(last[0])
         elif op == "particles":
             to_hub.append((msg[1], ParticlesMessage(msg[2], msg[3])))
-        elif op == "chunk":
-            _, sid, seq, t0, count, raw, angle, has_mag = msg
-            self.db.submit(
-                lambda db: crud.add_chunk(
-                    db, sid, seq=seq, t0=t0, count=count, raw=raw, angle=angle, has_mag=has_mag
-                )
-            )
+        elif op == "store_error":
+            _, sid, reason, dropped = msg
+            log.error("session %s: %s (%d samples dropped)", sid, reason, dropped)
         elif op == "event":
             _, sid, t, kind, detail = msg
             self.db.submit(lambda db: crud.add_event(db, sid, kind=kind, t=t, detail=detail))
@@ -329,19 +348,14 @@ class SessionManager:
                 (sid, TextMessage({"type": "event", "session_id": sid, "event": kind, "t": t, **detail}))
             )
         elif op == "status":
-            sid, counters = msg[1], msg[2]
+            sid, counters, storage = msg[1], msg[2], msg[3]
             with self._lock:
                 live = self._live.get(sid)
                 if live is not None:
                     live.counters = counters
-            to_hub.append(
-                (
-                    sid,
-                    TextMessage(
-                        {"type": "status", "session_id": sid, "status": "running", "source": counters}
-                    ),
-                )
-            )
+                    live.storage = storage
+            body = {"type": "status", "session_id": sid, "status": "running", "source": counters}
+            to_hub.append((sid, TextMessage({**body, "storage": storage})))
         elif op == "started":
             with self._lock:
                 live = self._live.get(msg[1])

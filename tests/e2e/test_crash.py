@@ -2,7 +2,8 @@
 
 On restart the SQLite file passes ``PRAGMA integrity_check``, the session is marked 'interrupted', its
 stored samples are whole and consistent (``n_samples`` = rows exported = chunk counts), at most the last
-1 s of samples before the kill is missing, and the restarted server serves new sessions.
+1 s of samples before the kill is missing, and the restarted server serves new sessions. And the
+samples keep being stored while the server process itself gets no CPU at all (SIGSTOP).
 """
 
 from __future__ import annotations
@@ -122,3 +123,39 @@ def test_kill_9_during_a_live_session_loses_at_most_the_last_second(tmp_path: Pa
         new = c.post("/api/sessions?start=true", json={"exercise": "walking"}).json()
         assert new["status"] == "running"
         assert c.post(f"/api/sessions/{new['id']}/stop").json()["status"] == "stopped"
+
+
+def _stored_samples(db_path: Path, sid: int) -> int:
+    db = sqlite3.connect(db_path, timeout=30)
+    try:
+        row = db.execute("SELECT COALESCE(SUM(count), 0) FROM sample_chunks WHERE session_id=?", (sid,))
+        return int(row.fetchone()[0])
+    finally:
+        db.close()
+
+
+def test_samples_are_stored_while_the_server_process_is_stopped(tmp_path: Path) -> None:
+    """The pipeline host stores its samples itself: a server process that gets no CPU (here: SIGSTOP,
+    the extreme of a saturated event loop) does not hold storage up."""
+    data = tmp_path / "data"
+    port = free_port()
+    with _server(data, port) as proc, _client(port) as c:
+        sid = c.post("/api/sessions?start=true", json={"exercise": "squats"}).json()["id"]
+        db_path = data / "kneetrack.db"
+        deadline = time.monotonic() + 60
+        while _stored_samples(db_path, sid) < 100:
+            assert time.monotonic() < deadline, "no samples stored"
+            time.sleep(0.1)
+        os.kill(proc.pid, signal.SIGSTOP)
+        try:
+            before = _stored_samples(db_path, sid)
+            deadline = time.monotonic() + 60
+            while (stored := _stored_samples(db_path, sid)) < before + 300:  # 3 s of the 100 Hz session
+                assert time.monotonic() < deadline, f"storage stopped with the server at {stored} samples"
+                time.sleep(0.1)
+        finally:
+            os.kill(proc.pid, signal.SIGCONT)
+        end = c.post(f"/api/sessions/{sid}/stop").json()
+        assert end["status"] == "stopped"
+        lines = c.get(f"/api/sessions/{sid}/export.csv").text.splitlines()
+        assert end["n_samples"] == len(lines) - 1 == _stored_samples(db_path, sid) >= before + 300
