@@ -46,7 +46,10 @@ K_FLEX_LOCK = 10
 K_MAX_DT = 11
 K_FUSION_TAU_UNCONV = 12
 K_CONV_HINT = 13  # rad, the axis filter's convergence spread
-N_KCFG = 14
+K_BRANCH_SEP = 14
+K_MAX_PLAUSIBLE = 15
+K_IMPLAUSIBLE_HOLD = 16
+N_KCFG = 17
 
 # --- state indices ---
 A_T = 0  # s since the first sample
@@ -88,7 +91,26 @@ RING_SKIP = 3  # blocks before a re-initialisation left out: a slip corrupts the
 A_LOCK_POS = A_RING + N_RING  # excursions seen with a tight axis cloud: only these may lock f
 A_LOCK_NEG = A_LOCK_POS + 1
 A_LAST_END = A_LOCK_NEG + 1  # when the last completed still window ended (s)
-N_ASTATE = A_LAST_END + 1
+A_LOCK_J1 = A_LAST_END + 1  # 3 slots each: j1 and s·j2 when f was locked (sensor frames)
+A_LOCK_J2 = A_LOCK_J1 + 3
+A_EV_N = A_LOCK_J2 + 3  # filled rows of the branch-evidence window
+A_EV_POS = A_EV_N + 1
+A_EV_MT = A_EV_POS + 1  # s of motion seen by the branch check
+A_EV_LAST = A_EV_MT + 1  # motion time of the newest window row
+A_EV_EVAL = A_EV_LAST + 1  # motion time of the last evaluation
+A_EV_RATE = A_EV_EVAL + 1  # mean ‖u1‖² + ‖u2‖² over the window (rad²/s²)
+A_IMPLAUSIBLE_T = A_EV_RATE + 1  # s the converged angle has been beyond K_MAX_PLAUSIBLE
+N_ASTATE = A_IMPLAUSIBLE_T + 1
+
+# branch-evidence window (N_EV, 10): one row per EV_SPACING_S of motion: u1 = R1 g1, u2 = R2 g2 (rad/s,
+# each sensor's own earth frame) and q1 (wxyz). It is re-scored with the *current* axis and δ, so
+# evidence gathered while the axis was still wrong never outvotes what the converged axis says.
+N_EV = 512
+EV_SPACING_S = 0.02
+EV_EVERY_S = 0.25  # motion time between re-scorings
+EV_MIN_ROWS = 25
+
+FLEX_RELOCK_COS = math.cos(math.radians(20.0))  # the locked f belongs to the axis lines it was decided on
 
 # quaternion rows in the (6, 4) array `zq`
 ZQ1 = 0  # zero pose q1, q2
@@ -109,7 +131,11 @@ class AngleParams:
     heading_tau_s: float = 2.0
     heading_tau_min_s: float = 0.3  # fast start: τ grows from this to heading_tau_s
     branch_tau_s: float = 3.0
-    branch_switch_ratio: float = 0.6  # switch when the other branch's residual is below this share
+    branch_switch_ratio: float = 0.6  # switch when the other branch's residual is below this share ...
+    # ... and below the current one by this share of the mean squared rate (sin² of ~6° between the
+    # relative rate and the axis): in planar motion about a horizontal axis both branches fit alike
+    # and their residuals differ only by noise and axis error
+    branch_min_separation: float = 0.01
     fusion_tau_s: float = 0.3
     fusion_tau_unconverged_s: float = 2.0  # trust the gyro more while the axis is uncertain
     still_gyro_rad_s: float = 0.15
@@ -119,6 +145,11 @@ class AngleParams:
     auto_zero_pose_within_s: float = 5.0
     flexion_lock_deg: float = 30.0
     max_dt_s: float = 0.05
+    # planar motion about a horizontal axis without a magnetometer (seated extensions) leaves the
+    # heading branch undecided by the gyros; the wrong branch reads ~180° − α for a thigh held
+    # horizontal. An angle beyond this for implausible_hold_s, with the branch undecided, switches it.
+    max_plausible_deg: float = 170.0
+    implausible_hold_s: float = 0.5
 
     def to_array(self) -> FloatArray:
         c = np.zeros(N_KCFG)
@@ -126,6 +157,7 @@ class AngleParams:
         c[K_HEADING_TAU_MIN] = self.heading_tau_min_s
         c[K_BRANCH_TAU] = self.branch_tau_s
         c[K_BRANCH_RATIO] = self.branch_switch_ratio
+        c[K_BRANCH_SEP] = self.branch_min_separation
         c[K_FUSION_TAU] = self.fusion_tau_s
         c[K_STILL_GYR] = self.still_gyro_rad_s
         c[K_STILL_ACC] = self.still_acc_m_s2
@@ -134,13 +166,15 @@ class AngleParams:
         c[K_ZP_AUTO_WITHIN] = self.auto_zero_pose_within_s
         c[K_FLEX_LOCK] = math.radians(self.flexion_lock_deg)
         c[K_MAX_DT] = self.max_dt_s
+        c[K_MAX_PLAUSIBLE] = math.radians(self.max_plausible_deg)
+        c[K_IMPLAUSIBLE_HOLD] = self.implausible_hold_s
         c[K_FUSION_TAU_UNCONV] = self.fusion_tau_unconverged_s
         c[K_CONV_HINT] = math.radians(5.0)
         return c
 
 
-def new_angle_state() -> tuple[FloatArray, FloatArray]:
-    """Fresh (scalar state (N_ASTATE,), quaternion rows (6, 4)) for the angle stage."""
+def new_angle_state() -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Fresh (scalar state (N_ASTATE,), quaternion rows (6, 4), branch-evidence window (N_EV, 10))."""
     st = np.zeros(N_ASTATE)
     st[A_SIGN] = 1.0
     st[A_FLEX] = 1.0
@@ -150,7 +184,7 @@ def new_angle_state() -> tuple[FloatArray, FloatArray]:
     st[A_RING : A_RING + N_RING] = math.inf
     zq = np.zeros((6, 4))
     zq[ZQ1, 0] = zq[ZQ2, 0] = 1.0
-    return st, zq
+    return st, zq, np.zeros((N_EV, 10))
 
 
 @nb.njit(cache=True)
@@ -326,6 +360,8 @@ def note_gap(st: FloatArray) -> None:
     st[A_HC_S] = 0.0
     st[A_E0] = 0.0
     st[A_E1] = 0.0
+    st[A_EV_N] = 0.0  # the window's rows are in the old headings' frames
+    st[A_EV_POS] = 0.0
     st[A_T_CONV] = 0.0
     st[A_ALPHA_INIT] = 0.0
 
@@ -387,18 +423,80 @@ def track_zero_pose(
 
 
 @nb.njit(cache=True)
+def _restart_flexion_sign(st: FloatArray) -> None:
+    """The angle's geometry changed (branch or j2 sign): decide f again from new excursions.
+
+    Not while re-converging after a re-initialisation: the excursions are then measured against a
+    zero pose of the old mounting, and the thigh's j1 (which kept its sign) carries f over the slip.
+    """
+    if st[A_ANCHOR_PENDING] != 0.0:
+        return
+    st[A_FLEX_LOCKED] = 0.0
+    st[A_FLEX_POS] = 0.0
+    st[A_FLEX_NEG] = 0.0
+    st[A_LOCK_POS] = 0.0
+    st[A_LOCK_NEG] = 0.0
+
+
+@nb.njit(cache=True)
+def score_branches(st: FloatArray, ev: FloatArray, j1: FloatArray, delta: float, work: FloatArray) -> None:
+    """st[A_E0 + b] := mean over the evidence window of ‖(u1 − Rz(δ + bπ) u2) × R1 j1‖² (rad²/s²).
+
+    Under the right branch the relative angular rate is parallel to the axis (a hinge); under the
+    wrong one it is not, unless the axis is horizontal and the motion planar (then both score alike).
+    """
+    r = np.empty((3, 3))
+    h, u2b, tmp = work[3], work[4], work[5]
+    n = int(st[A_EV_N])
+    s0 = 0.0
+    s1 = 0.0
+    sr = 0.0
+    for i in range(n):
+        for k in range(6):
+            sr += ev[i, k] * ev[i, k]
+        quat_to_matrix(ev[i, 6:10], r)
+        _matvec(r, j1, h)
+        for b in range(2):
+            _rotz(delta + b * math.pi, ev[i, 3:6], u2b)
+            for k in range(3):
+                tmp[k] = ev[i, k] - u2b[k]
+            cx = tmp[1] * h[2] - tmp[2] * h[1]
+            cy = tmp[2] * h[0] - tmp[0] * h[2]
+            cz = tmp[0] * h[1] - tmp[1] * h[0]
+            e = cx * cx + cy * cy + cz * cz
+            if b == 0:
+                s0 += e
+            else:
+                s1 += e
+    st[A_E0] = s0 / n
+    st[A_E1] = s1 / n
+    st[A_EV_RATE] = sr / n
+
+
+@nb.njit(cache=True)
+def _decisive(cfg: FloatArray, st: FloatArray, better: int) -> bool:
+    """Does the window clearly favour branch ``better`` over the other one?"""
+    e_b = st[A_E0 + better]
+    e_o = st[A_E0 + 1 - better]
+    return bool(e_b < cfg[K_BRANCH_RATIO] * e_o and e_o - e_b > cfg[K_BRANCH_SEP] * st[A_EV_RATE])
+
+
+@nb.njit(cache=True)
 def heading_and_branch(
     cfg: FloatArray, st: FloatArray, r1: FloatArray, r2: FloatArray, j1: FloatArray, j2: FloatArray,
     g1: FloatArray, g2: FloatArray, dt: float, moving: bool, converged: bool, mag_recent: bool,
-    work: FloatArray,
+    work: FloatArray, q1: FloatArray, ev: FloatArray,
 ) -> int:  # fmt: skip
     """Update the hinge-based relative heading δ and its branch. Returns EV_BRANCH on a switch.
+
+    The branch is re-scored every EV_EVERY_S of motion over the evidence window (``ev``, see N_EV)
+    with today's axis and δ.
 
     Both low-passes run fast while the axis is not converged (old δ from a wrong axis is worthless)
     and slow down to their full time constants over the seconds after convergence.
     """
     st[A_T_CONV] = st[A_T_CONV] + dt if converged else 0.0
-    h1, h2, u1, u2, u2b, tmp = work[0], work[1], work[2], work[3], work[4], work[5]
+    h1, h2, u1, u2 = work[0], work[1], work[2], work[3]
     _matvec(r1, j1, h1)
     _matvec(r2, j2, h2)
     n1 = math.hypot(h1[0], h1[1])
@@ -417,33 +515,36 @@ def heading_and_branch(
         st[A_DELTA] += step
     events = 0
     if moving:
-        _matvec(r1, g1, u1)
-        _matvec(r2, g2, u2)
-        na = math.sqrt(h1[0] ** 2 + h1[1] ** 2 + h1[2] ** 2)
-        a = min(1.0, dt / min(cfg[K_BRANCH_TAU], 0.5 + st[A_T_CONV]))
-        for b in range(2):
-            _rotz(st[A_DELTA] + b * math.pi, u2, u2b)
+        st[A_EV_MT] += dt
+        if st[A_EV_MT] - st[A_EV_LAST] >= EV_SPACING_S:
+            st[A_EV_LAST] = st[A_EV_MT]
+            pos = int(st[A_EV_POS])
+            _matvec(r1, g1, u1)
+            _matvec(r2, g2, u2)
             for k in range(3):
-                tmp[k] = u1[k] - u2b[k]
-            cx = (tmp[1] * h1[2] - tmp[2] * h1[1]) / na
-            cy = (tmp[2] * h1[0] - tmp[0] * h1[2]) / na
-            cz = (tmp[0] * h1[1] - tmp[1] * h1[0]) / na
-            e = cx * cx + cy * cy + cz * cz
-            st[A_E0 + b] += a * (e - st[A_E0 + b])
-        cur = int(st[A_BRANCH])
-        other = 1 - cur
-        if st[A_E0 + other] < cfg[K_BRANCH_RATIO] * st[A_E0 + cur] and st[A_E0 + cur] > 1e-4:
-            st[A_BRANCH] = float(other)
-            events |= EV_BRANCH
-        elif mag_recent:
-            # both sensors see the magnetic field: their headings already agree, δ ≈ 0 is the natural
-            # branch; only decisive gyro evidence (a disturbed field) overrides it
-            preferred = 0 if abs(_wrap(st[A_DELTA])) <= 0.5 * math.pi else 1
-            if preferred != cur and not (
-                st[A_E0 + cur] < cfg[K_BRANCH_RATIO] * st[A_E0 + preferred] and st[A_E0 + preferred] > 1e-4
-            ):
-                st[A_BRANCH] = float(preferred)
+                ev[pos, k] = u1[k]
+                ev[pos, 3 + k] = u2[k]
+            for k in range(4):
+                ev[pos, 6 + k] = q1[k]
+            st[A_EV_POS] = (pos + 1) % N_EV
+            st[A_EV_N] = min(st[A_EV_N] + 1.0, N_EV)
+        if st[A_EV_MT] - st[A_EV_EVAL] >= EV_EVERY_S and st[A_EV_N] >= EV_MIN_ROWS:
+            st[A_EV_EVAL] = st[A_EV_MT]
+            score_branches(st, ev, j1, st[A_DELTA], work)
+            cur = int(st[A_BRANCH])
+            other = 1 - cur
+            if _decisive(cfg, st, other):
+                st[A_BRANCH] = float(other)
+                _restart_flexion_sign(st)
                 events |= EV_BRANCH
+            elif mag_recent:
+                # both sensors see the magnetic field: their headings already agree, δ ≈ 0 is the
+                # natural branch; only decisive gyro evidence (a disturbed field) overrides it
+                preferred = 0 if abs(_wrap(st[A_DELTA])) <= 0.5 * math.pi else 1
+                if preferred != cur and not _decisive(cfg, st, cur):
+                    st[A_BRANCH] = float(preferred)
+                    _restart_flexion_sign(st)
+                    events |= EV_BRANCH
     st[A_DELTA_FULL] = st[A_DELTA] + st[A_BRANCH] * math.pi
     return events
 
@@ -470,6 +571,7 @@ def angle_step(
             events |= EV_BRANCH
             sign = new_sign
             st[A_SIGN] = sign
+            _restart_flexion_sign(st)
     for k in range(3):
         j2s[k] = sign * j2[k]
     alpha_m = eq39_angle(r1, r2c, j1, j2s, work)
@@ -482,7 +584,20 @@ def angle_step(
     alpha_0 = eq39_angle(rzero1, rzero2, j1, j2s, work)
     meas = _wrap(alpha_m - alpha_0)
 
-    if spread_rad < 8.0 * cfg[K_CONV_HINT]:
+    if st[A_FLEX_LOCKED] != 0.0 and st[A_ANCHOR_PENDING] == 0.0:
+        # f was decided for the axis lines of that time: follow a sign flip of both, decide again
+        # when the estimate has moved to other lines (the cloud left a wrong mode it had settled in)
+        c1 = j1[0] * st[A_LOCK_J1] + j1[1] * st[A_LOCK_J1 + 1] + j1[2] * st[A_LOCK_J1 + 2]
+        c2 = j2s[0] * st[A_LOCK_J2] + j2s[1] * st[A_LOCK_J2 + 1] + j2s[2] * st[A_LOCK_J2 + 2]
+        if abs(c1) < FLEX_RELOCK_COS or abs(c2) < FLEX_RELOCK_COS:
+            _restart_flexion_sign(st)
+        elif c1 < 0.0 and c2 < 0.0:
+            st[A_FLEX] = -st[A_FLEX]
+            for k in range(3):
+                st[A_LOCK_J1 + k] = j1[k]
+                st[A_LOCK_J2 + k] = j2s[k]
+            events |= EV_BRANCH
+    if spread_rad < 8.0 * cfg[K_CONV_HINT] and st[A_ANCHOR_PENDING] == 0.0:
         st[A_FLEX_POS] = max(st[A_FLEX_POS], meas)
         st[A_FLEX_NEG] = max(st[A_FLEX_NEG], -meas)
         if st[A_FLEX_LOCKED] == 0.0:
@@ -497,7 +612,7 @@ def angle_step(
                 f = 1.0
             # the lock itself only on excursions measured with a tight cloud (an early, wrong axis
             # can mirror the angle and must not decide the sign for good)
-            if spread_rad < 8.0 * cfg[K_CONV_HINT]:
+            if spread_rad < 2.0 * cfg[K_CONV_HINT]:
                 st[A_LOCK_POS] = max(st[A_LOCK_POS], meas)
                 st[A_LOCK_NEG] = max(st[A_LOCK_NEG], -meas)
             big_l = max(st[A_LOCK_POS], st[A_LOCK_NEG])
@@ -505,6 +620,9 @@ def angle_step(
             if big_l > cfg[K_FLEX_LOCK] and small_l < 0.5 * big_l:
                 st[A_FLEX_LOCKED] = 1.0
                 f = 1.0 if st[A_LOCK_POS] >= st[A_LOCK_NEG] else -1.0
+                for k in range(3):
+                    st[A_LOCK_J1 + k] = j1[k]
+                    st[A_LOCK_J2 + k] = j2s[k]
             if f != st[A_FLEX]:
                 st[A_FLEX] = f
                 events |= EV_BRANCH
@@ -515,6 +633,9 @@ def angle_step(
         # the zero so the extended-knee minimum matches the one before the slip.
         st[A_ANCHOR_PENDING] = 0.0
         st[A_ANCHOR] = _wrap(st[A_ALPHA] - f * meas)
+        for k in range(3):  # the new mounting's axis lines carry the locked f from here on
+            st[A_LOCK_J1 + k] = j1[k]
+            st[A_LOCK_J2 + k] = j2s[k]
         st[A_WIN_LEFT] = 4.0
         st[A_WIN_MIN] = math.inf
     target = f * meas + st[A_ANCHOR]
@@ -546,6 +667,18 @@ def angle_step(
         slot = A_RING + int(st[A_RING_POS])
         st[slot] = min(st[slot], st[A_ALPHA])
     st[A_BIAS] = -math.degrees(f * alpha_0)
+    # an impossible knee angle under an undecided branch: the other branch it is (see max_plausible_deg)
+    cur = int(st[A_BRANCH])
+    if converged and abs(st[A_ALPHA]) > cfg[K_MAX_PLAUSIBLE] and not _decisive(cfg, st, cur):
+        st[A_IMPLAUSIBLE_T] += dt
+        if st[A_IMPLAUSIBLE_T] >= cfg[K_IMPLAUSIBLE_HOLD]:
+            st[A_IMPLAUSIBLE_T] = 0.0
+            st[A_BRANCH] = float(1 - cur)
+            st[A_DELTA_FULL] = st[A_DELTA] + st[A_BRANCH] * math.pi
+            _restart_flexion_sign(st)
+            events |= EV_BRANCH
+    else:
+        st[A_IMPLAUSIBLE_T] = 0.0
     return events
 
 
@@ -560,3 +693,5 @@ def note_reinitialisation(st: FloatArray) -> None:
     st[A_PRE_MIN] = pre
     st[A_RING : A_RING + N_RING] = math.inf
     st[A_WIN_LEFT] = 0.0
+    st[A_EV_N] = 0.0  # the mounting may have changed: score the branch on new motion only
+    st[A_EV_POS] = 0.0

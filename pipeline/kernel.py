@@ -70,7 +70,7 @@ def run_block(
     p1: FloatArray, p2: FloatArray, logw: FloatArray, w: FloatArray, ll: FloatArray, anc: IntArray,
     tmp1: FloatArray, tmp2: FloatArray, est: FloatArray, m1: FloatArray, m2: FloatArray,
     dir1: FloatArray, dir2: FloatArray, buf: FloatArray,
-    kcfg: FloatArray, kst: FloatArray, zq: FloatArray, rcfg: FloatArray, rst: FloatArray,
+    kcfg: FloatArray, kst: FloatArray, zq: FloatArray, ev: FloatArray, rcfg: FloatArray, rst: FloatArray,
     t: FloatArray, g1: FloatArray, a1: FloatArray, g2: FloatArray, a2: FloatArray,
     q1: FloatArray, q2: FloatArray, mag: FloatArray, rng: np.random.Generator, out: FloatArray,
 ) -> None:  # fmt: skip
@@ -104,7 +104,7 @@ def run_block(
         mag_recent = t[k] - kst[A_MAG_T] < 1.0
         events |= heading_and_branch(
             kcfg, kst, r1, r2, est[0], est[1], g1[k], g2[k], dt, not still, asc[S_CONVERGED] != 0.0,
-            mag_recent, work,
+            mag_recent, work, q1[k], ev,
         )  # fmt: skip
         if thesis:
             rotz_matrix(kst[A_DELTA_FULL], rz)

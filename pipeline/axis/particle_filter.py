@@ -68,7 +68,11 @@ C_GN_ON = 26
 C_DIV_RATIO = 27
 C_PLANAR_DOM = 28
 C_PLANAR_GAIN = 29
-N_CFG = 30
+C_GN_SPACING = 30
+C_GN_CHECK_EVERY = 31
+C_GN_CHECK_GAIN = 32
+C_GN_CHECK_MIN_DEG = 33
+N_CFG = 34
 
 # --- indices into the float64 scalar state array ---
 S_T_MOTION = 0  # s of informative motion since (re)initialisation
@@ -89,7 +93,9 @@ S_RATE1 = 14  # decaying mean square gyro rate of each sensor, rad²/s² (τ = 1
 S_RATE2 = 15
 S_DIV_BASE = 16  # slow EMA (τ = 20 s) of the same statistic: what this recording's model error looks like
 S_DIV_BASE_W = 17  # weight of that EMA so far (bias correction while it fills up)
-N_STATE = 18
+S_BUF_T = 18  # motion time (s) of the newest window row
+S_CHECKS = 19  # converged-phase checks that moved particles (diagnostic)
+N_STATE = 20
 
 # --- event bits returned by axis_step ---
 EV_REINIT = 1
@@ -131,9 +137,19 @@ class AxisParams:
     still_gyro_rad_s: float = 0.1  # both gyros below: the sample is uninformative (no update)
     max_dt_s: float = 0.05
     refine: bool = True  # Gauss-Newton moves on a window of recent samples (Seel's residual)
-    refine_window: int = 256  # samples
-    refine_every: int = 20  # informative samples between refinements
+    # the window holds one informative sample per refine_spacing_s of motion: 512 rows ≈ 10 s, long
+    # enough that its optimum is the hinge and not the soft tissue of the last seconds (a 2.5 s window
+    # of free leg motion with soft tissue has a wrong minimum 25-45° away; 10 s has the right one)
+    refine_window: int = 512  # rows
+    refine_spacing_s: float = 0.02
+    refine_every: int = 10  # new rows between refinements while searching
     refine_min_samples: int = 50
+    # after convergence: every refine_check_every_s of motion, refine from fresh starting points; a
+    # minimum more than refine_check_min_deg away that explains the window refine_check_gain times
+    # better than the estimate gets particles (escape from a wrong mode the cloud settled in)
+    refine_check_every_s: float = 2.0
+    refine_check_gain: float = 0.85
+    refine_check_min_deg: float = 5.0
     refine_fraction: float = 0.2  # share of particles moved to the refined axes
     refine_iterations: int = 6
     # planar motion (squats): when a gyro turns about one direction only (dominance of its second
@@ -186,6 +202,10 @@ class AxisParams:
         c[C_GN_FRAC] = self.refine_fraction
         c[C_GN_ITERS] = self.refine_iterations
         c[C_GN_ON] = 1.0 if self.refine else 0.0
+        c[C_GN_SPACING] = self.refine_spacing_s
+        c[C_GN_CHECK_EVERY] = self.refine_check_every_s
+        c[C_GN_CHECK_GAIN] = self.refine_check_gain
+        c[C_GN_CHECK_MIN_DEG] = math.radians(self.refine_check_min_deg)
         return c
 
 
@@ -218,6 +238,7 @@ class AxisState:
         self.dir2 = np.zeros(3)
         self.sc = np.zeros(N_STATE)
         self.sc[S_SPREAD1] = self.sc[S_SPREAD2] = math.pi / 2
+        self.sc[S_BUF_T] = -1e300
 
 
 @nb.njit(cache=True)
@@ -256,6 +277,7 @@ def initialise(
     sc[S_BUF_N] = 0.0  # the window holds samples from before a slip: forget them too
     sc[S_BUF_POS] = 0.0
     sc[S_SINCE_GN] = 0.0
+    sc[S_BUF_T] = -1e300
     # the estimate itself is kept: the next power iterations start from it, so after a re-initialisation
     # the axis comes back with the sign it had (continuity of the angle's sign)
     sc[S_SPREAD1] = principal_axis(p1, w, est[0].copy(), 30)
@@ -280,12 +302,33 @@ def _update_moment(m: FloatArray, g: FloatArray, a: float) -> None:
 
 
 @nb.njit(cache=True)
+def _move_to(
+    cfg: FloatArray, sc: FloatArray, p1: FloatArray, p2: FloatArray, logw: FloatArray, w: FloatArray,
+    j1: FloatArray, j2: FloatArray, rng: np.random.Generator,
+) -> None:  # fmt: skip
+    """Move the lightest particles next to (j1, j2), at the weight of the heaviest (resample-move)."""
+    n_move = int(cfg[C_GN_FRAC] * p1.shape[0])
+    order = np.argsort(w)
+    spread = max(sc[S_SPREAD1], sc[S_SPREAD2])
+    sigma = min(max(0.3 * spread, cfg[C_ROUGH_MIN]), cfg[C_ROUGH_MAX])
+    top = logw.max()
+    for k in range(n_move):
+        i = order[k]
+        draw_around(p1, i, j1, sigma, rng)
+        draw_around(p2, i, j2, sigma, rng)
+        logw[i] = top
+    normalise_weights(logw, w)
+    sc[S_GN_MOVES] += 1.0
+
+
+@nb.njit(cache=True)
 def _refine_move(
     cfg: FloatArray, sc: FloatArray, p1: FloatArray, p2: FloatArray, logw: FloatArray, w: FloatArray,
     est: FloatArray, m1: FloatArray, m2: FloatArray, dir1: FloatArray, dir2: FloatArray,
     buf: FloatArray, rng: np.random.Generator,
 ) -> bool:  # fmt: skip
-    """Refine from the estimate and from the dominant gyro directions; move particles if it helps."""
+    """While searching: refine from the estimate and from the dominant gyro directions; move
+    particles if it explains the window better."""
     n = int(sc[S_BUF_N])
     best1 = est[0].copy()
     best2 = est[1].copy()
@@ -299,20 +342,60 @@ def _refine_move(
             best, best1, best2 = cost, c1, c2
     if not best < 0.95 * current:
         return False
-    # move the lightest particles next to the refined axes, at the weight of the heaviest
-    n_move = int(cfg[C_GN_FRAC] * p1.shape[0])
-    order = np.argsort(w)
-    spread = max(sc[S_SPREAD1], sc[S_SPREAD2])
-    sigma = min(max(0.3 * spread, cfg[C_ROUGH_MIN]), cfg[C_ROUGH_MAX])
-    top = logw.max()
-    for k in range(n_move):
-        i = order[k]
-        draw_around(p1, i, best1, sigma, rng)
-        draw_around(p2, i, best2, sigma, rng)
-        logw[i] = top
-    normalise_weights(logw, w)
-    sc[S_GN_MOVES] += 1.0
+    _move_to(cfg, sc, p1, p2, logw, w, best1, best2, rng)
     return True
+
+
+@nb.njit(cache=True)
+def _axis_gap(a: FloatArray, b: FloatArray) -> float:
+    """Angle (rad) between the lines of unit vectors a and b (sign-free)."""
+    c = abs(a[0] * b[0] + a[1] * b[1] + a[2] * b[2])
+    return math.acos(min(1.0, c))
+
+
+@nb.njit(cache=True)
+def _escape_check(
+    cfg: FloatArray, sc: FloatArray, p1: FloatArray, p2: FloatArray, logw: FloatArray, w: FloatArray,
+    est: FloatArray, m1: FloatArray, m2: FloatArray, dir1: FloatArray, dir2: FloatArray,
+    buf: FloatArray, rng: np.random.Generator,
+) -> bool:  # fmt: skip
+    """After convergence: is there a clearly better, distinct minimum of the window than the estimate?
+
+    Starts from the dominant gyro directions and one random pair; the estimate's own cost on the
+    window is the yardstick (not its local refinement: the window optimum near the estimate follows
+    the window's noise, and the cloud's long memory is the better estimate there).
+    """
+    n = int(sc[S_BUF_N])
+    current = seel_window_cost(buf, n, est[0], est[1])
+    iters = int(cfg[C_GN_ITERS]) + 4
+    best = cfg[C_GN_CHECK_GAIN] * current
+    found = False
+    b1 = np.empty(3)
+    b2 = np.empty(3)
+    c1 = np.empty(3)
+    c2 = np.empty(3)
+    for start in range(2):
+        if start == 0:
+            if not (dominant_direction(m1, dir1) > 0.0 and dominant_direction(m2, dir2) > 0.0):
+                continue
+            c1[:] = dir1
+            c2[:] = dir2
+        else:
+            for c in (c1, c2):
+                x, y, z = rng.standard_normal(), rng.standard_normal(), rng.standard_normal()
+                r = math.sqrt(x * x + y * y + z * z) + 1e-300
+                c[0], c[1], c[2] = x / r, y / r, z / r
+        cost = refine_seel(buf, n, c1, c2, iters)
+        far = max(_axis_gap(c1, est[0]), _axis_gap(c2, est[1])) > cfg[C_GN_CHECK_MIN_DEG]
+        if far and cost < best:
+            best = cost
+            b1[:] = c1
+            b2[:] = c2
+            found = True
+    if found:
+        _move_to(cfg, sc, p1, p2, logw, w, b1, b2, rng)
+        sc[S_CHECKS] += 1.0
+    return found
 
 
 @nb.njit(cache=True)
@@ -443,8 +526,9 @@ def axis_step(
         events |= EV_RESAMPLED
         iterations = 8
 
-    if cfg[C_GN_ON] != 0.0 and model != THESIS:
-        # remember the sample for the refinement window
+    if cfg[C_GN_ON] != 0.0 and model != THESIS and sc[S_T_MOTION] - sc[S_BUF_T] >= cfg[C_GN_SPACING]:
+        # remember the sample for the refinement window (one row per C_GN_SPACING s of motion)
+        sc[S_BUF_T] = sc[S_T_MOTION]
         pos = int(sc[S_BUF_POS])
         for k in range(3):
             buf[pos, B_G1 + k] = g1[k]
@@ -453,13 +537,18 @@ def axis_step(
         sc[S_BUF_POS] = (pos + 1) % buf.shape[0]
         sc[S_BUF_N] = min(sc[S_BUF_N] + 1.0, buf.shape[0])
         sc[S_SINCE_GN] += 1.0
-        # only to find the axis (start, re-initialisation, lost convergence): once the cloud is tight,
-        # the filter's long memory beats a 2-3 s window, whose optimum follows its own model errors
+        # to find the axis (start, re-initialisation, lost convergence) refine often; once the cloud
+        # is tight, only look now and then for a clearly better minimum elsewhere
         searching = sc[S_CONVERGED] == 0.0 or sc[S_T_MOTION] < cfg[C_WARM_WINDOW]
-        if searching and sc[S_SINCE_GN] >= cfg[C_GN_EVERY] and sc[S_BUF_N] >= cfg[C_GN_MIN]:
-            sc[S_SINCE_GN] = 0.0
-            if _refine_move(cfg, sc, p1, p2, logw, w, est, m1, m2, dir1, dir2, buf, rng):
-                iterations = 8
+        if sc[S_BUF_N] >= cfg[C_GN_MIN]:
+            if searching and sc[S_SINCE_GN] >= cfg[C_GN_EVERY]:
+                sc[S_SINCE_GN] = 0.0
+                if _refine_move(cfg, sc, p1, p2, logw, w, est, m1, m2, dir1, dir2, buf, rng):
+                    iterations = 8
+            elif not searching and sc[S_SINCE_GN] * cfg[C_GN_SPACING] >= cfg[C_GN_CHECK_EVERY]:
+                sc[S_SINCE_GN] = 0.0
+                if _escape_check(cfg, sc, p1, p2, logw, w, est, m1, m2, dir1, dir2, buf, rng):
+                    iterations = 8
 
     sc[S_SPREAD1] = principal_axis(p1, w, est[0], iterations)
     sc[S_SPREAD2] = principal_axis(p2, w, est[1], iterations)
