@@ -42,6 +42,11 @@ class Settings(BaseSettings):
     migrate_on_start: bool = True
     frontend_dir: Path = Path("frontend")
     viewer_queue_len: int = Field(default=64, ge=1, description="Messages buffered per WebSocket viewer.")
+    viewer_stall_close_s: float = Field(
+        default=30.0,
+        gt=0,
+        description="A viewer whose queue keeps dropping (never catches up) this long is closed with 4408.",
+    )
     log_level: str = "info"
 
     # --- accounts and limits ---

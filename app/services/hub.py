@@ -8,6 +8,7 @@ or the other viewers. Encoded forms are computed once per message and shared by 
 from __future__ import annotations
 
 import asyncio
+import time
 from collections import deque
 from typing import Any
 
@@ -82,13 +83,19 @@ Message = AnglesMessage | ParticlesMessage | TextMessage
 
 
 class Viewer:
-    """One WebSocket client's queue."""
+    """One WebSocket client's queue.
+
+    The viewer is *behind* from the first message dropped for it until its queue is next empty (it has
+    caught up with the live stream); ``behind_s`` says for how long, so the WebSocket route can close a
+    viewer that stays behind (``KNEE_VIEWER_STALL_CLOSE_S``).
+    """
 
     def __init__(self, maxlen: int) -> None:
         self.queue: deque[Message] = deque(maxlen=maxlen)
         self.dropped = 0
         self.dropped_frames = 0
         self.sent_frames = 0
+        self.behind_since: float | None = None  # time.monotonic() of the first drop since last caught up
         self._ready = asyncio.Event()
 
     def put(self, msg: Message) -> None:
@@ -97,6 +104,8 @@ class Viewer:
             self.dropped += 1
             if isinstance(old, AnglesMessage):
                 self.dropped_frames += old.count
+            if self.behind_since is None:
+                self.behind_since = time.monotonic()
         self.queue.append(msg)
         self._ready.set()
 
@@ -104,7 +113,16 @@ class Viewer:
         while not self.queue:
             self._ready.clear()
             await self._ready.wait()
-        return self.queue.popleft()
+        msg = self.queue.popleft()
+        if not self.queue:
+            self.behind_since = None  # caught up
+        return msg
+
+    def behind_s(self, now: float | None = None) -> float:
+        """Seconds since the first drop this viewer has not caught up from (0 when it is not behind)."""
+        if self.behind_since is None:
+            return 0.0
+        return (time.monotonic() if now is None else now) - self.behind_since
 
 
 class Hub:

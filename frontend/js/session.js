@@ -17,6 +17,7 @@ const FRAME = 184;
 const PARTICLE = 28;
 const SHAREABLE = new Set(["created", "running"]);
 const LINK_ENDED = 4401; // the stream's close code when the login or share link ended
+const TOO_SLOW = 4408; // the server closed a viewer that stayed behind: reconnecting resyncs to live
 
 const state = {
   session: null,
@@ -374,7 +375,9 @@ function connect() {
       return;
     }
     if (state.live) {
-      $("#connection").textContent = "viewer disconnected, reconnecting…";
+      $("#connection").textContent = ev.code === TOO_SLOW
+        ? "connection too slow, reconnecting…"
+        : "viewer disconnected, reconnecting…";
       setTimeout(() => state.live && reconnect(), 1000);
     }
   };

@@ -68,9 +68,10 @@ def free_port() -> int:
 
 
 @contextlib.contextmanager
-def run_server(tmp_path: Path, *, worker_processes: int = 2) -> Iterator[LiveServer]:
+def run_server(tmp_path: Path, *, worker_processes: int = 2, **settings: Any) -> Iterator[LiveServer]:
+    """The real server on a free port, signed in as the admin; ``settings`` override ``Settings`` fields."""
     port = free_port()
-    settings = Settings(
+    config = Settings(
         data_dir=tmp_path / "data",
         default_source="none",
         worker_processes=worker_processes,
@@ -80,10 +81,11 @@ def run_server(tmp_path: Path, *, worker_processes: int = 2) -> Iterator[LiveSer
         log_level="warning",
         admin_user=ADMIN_USER,
         admin_password=ADMIN_PASSWORD,  # type: ignore[arg-type]
+        **settings,
     )
     server = uvicorn.Server(
         uvicorn.Config(
-            create_app(settings), host="127.0.0.1", port=port, log_level="warning", **UVICORN_OPTIONS
+            create_app(config), host="127.0.0.1", port=port, log_level="warning", **UVICORN_OPTIONS
         )
     )
     thread = threading.Thread(target=server.run, daemon=True)
@@ -94,7 +96,7 @@ def run_server(tmp_path: Path, *, worker_processes: int = 2) -> Iterator[LiveSer
             raise RuntimeError("uvicorn did not start")
         time.sleep(0.05)
     try:
-        srv = LiveServer(f"http://127.0.0.1:{port}", f"ws://127.0.0.1:{port}", settings)
+        srv = LiveServer(f"http://127.0.0.1:{port}", f"ws://127.0.0.1:{port}", config)
         r = srv.login()
         r.raise_for_status()
         srv.token = r.json()["access_token"]

@@ -11,6 +11,9 @@ and from then on the hub drops that viewer's oldest messages. The test checks th
 - the server really dropped for the stalled viewer: when it finally reads, the backlog stops at a low
   frame index, then jumps (an ``index`` gap), and its ``status`` messages report ``dropped_messages > 0``
   (the only place the server exposes a viewer's drop counters).
+
+And with a small ``KNEE_VIEWER_STALL_CLOSE_S``: a viewer that stays behind is closed with 4408 and can
+reconnect, while the reading viewer of the same session stays connected.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ import struct
 import termios
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 from urllib.parse import urlsplit
 
@@ -35,7 +39,7 @@ import orjson
 import websockets
 
 from app.services import wire
-from tests.e2e.conftest import LiveServer
+from tests.e2e.conftest import LiveServer, run_server
 
 TARGET = 1200  # frames 0..1199: 12 s of the 100 Hz session
 WS_GUID = "258EAFA5-E914-47DA-95CA-C5AB0DC85B11"
@@ -243,3 +247,90 @@ def test_stalled_viewer_does_not_slow_the_others(live_server: LiveServer) -> Non
     counters = [s["viewer"] for s in stalled.statuses if "viewer" in s]
     assert counters and counters[-1]["dropped_messages"] > 0 and counters[-1]["dropped_frames"] > 0
     assert counters[-1]["dropped_frames"] >= 0.5 * TARGET
+
+
+STALL_CLOSE_S = 2.0
+
+
+async def _until_closed(sock: socket.socket, *, timeout_s: float = 60.0) -> tuple[int | None, str, int]:
+    """Read everything the server sent the stalled viewer; returns (close code, reason, frames before it)."""
+    loop = asyncio.get_running_loop()
+    buf = bytearray()
+    frames = 0
+    end = time.monotonic() + timeout_s
+    while (left := end - time.monotonic()) > 0:
+        try:
+            chunk = await asyncio.wait_for(loop.sock_recv(sock, 65536), timeout=left)
+        except TimeoutError:
+            break
+        if not chunk:
+            break
+        buf.extend(chunk)
+        for opcode, payload in _frames(buf):
+            if opcode == 0x2 and payload[:4] == wire.TAG_ANGLES:
+                frames += len(wire.decode_angles(payload))
+            elif opcode == 0x8:
+                code = struct.unpack("!H", payload[:2])[0] if len(payload) >= 2 else None
+                return code, payload[2:].decode(), frames
+    return None, "", frames
+
+
+def test_a_viewer_that_stays_behind_is_closed_with_4408_and_can_reconnect(tmp_path: Path) -> None:
+    """KNEE_VIEWER_STALL_CLOSE_S (small here): the stalled viewer is unsubscribed and gets close code
+    4408 behind its buffered data; the reading viewer of the same session stays connected throughout,
+    and a new connection of the closed viewer streams live frames again."""
+    with run_server(tmp_path, worker_processes=1, viewer_stall_close_s=STALL_CLOSE_S) as srv:
+        with srv.client() as c:
+            sid = c.post("/api/sessions?start=true", json={"exercise": "squats"}).json()["id"]
+        url = srv.ws(f"/ws/sessions/{sid}")
+
+        async def run() -> tuple[tuple[int | None, str, int], list[int], Reader, Reader]:
+            async with httpx.AsyncClient(base_url=srv.base, headers=srv.headers, timeout=30) as c:
+
+                async def viewers() -> int:
+                    return int((await c.get(f"/api/sessions/{sid}")).json()["live"]["viewers"])
+
+                reader = Reader()
+                async with websockets.connect(url, max_size=None) as ws:
+                    sock = await _handshake(url)
+                    try:
+                        counts = [await viewers()]  # both subscribed
+                        end = time.monotonic() + 60
+                        while counts[-1] > 1 and time.monotonic() < end:  # until the server lets go
+                            try:
+                                msg = await asyncio.wait_for(ws.recv(), timeout=0.2)
+                            except TimeoutError:
+                                continue
+                            if isinstance(msg, bytes) and msg[:4] == wire.TAG_ANGLES:
+                                reader.indices.append(wire.decode_angles(msg)["index"].astype(np.int64))
+                                if len(reader.indices) % 5 == 0:
+                                    counts.append(await viewers())
+                        closed = await _until_closed(sock)
+                    finally:
+                        sock.close()
+                    await ws.send('{"type": "ping"}')  # the reading viewer is still connected
+                    pong = False
+                    while not pong:
+                        msg = await asyncio.wait_for(ws.recv(), timeout=30)
+                        pong = isinstance(msg, str) and orjson.loads(msg).get("type") == "pong"
+                again = Reader()
+                await _read_frames(url, again, 50)
+            return closed, counts, reader, again
+
+        (code, reason, frames), counts, reader, again = asyncio.run(run())
+    print(f"\nviewers seen {counts}; stalled viewer: {frames} frames, then close {code} {reason!r}")
+    assert counts[0] == 2 and counts[-1] == 1
+    assert code == 4408 and "too slow" in reason
+    idx = np.unique(np.concatenate(reader.indices))
+    assert len(idx) >= 0.95 * (idx.max() - idx.min() + 1)  # the reading viewer kept its frames
+    got = np.concatenate(again.indices)
+    assert len(got) >= 50 and got.min() > idx.max()  # the reconnected viewer streams new frames
+
+
+async def _read_frames(url: str, out: Reader, n: int, *, timeout_s: float = 60.0) -> None:
+    async with websockets.connect(url, max_size=None) as ws:
+        end = time.monotonic() + timeout_s
+        while sum(len(i) for i in out.indices) < n and (left := end - time.monotonic()) > 0:
+            msg = await asyncio.wait_for(ws.recv(), timeout=left)
+            if isinstance(msg, bytes) and msg[:4] == wire.TAG_ANGLES:
+                out.indices.append(wire.decode_angles(msg)["index"].astype(np.int64))

@@ -8,12 +8,18 @@ Client → server: ``{"type": "zero_pose"}`` (answered by ``{"type": "zero_pose"
 Sign-in (``app.api.deps.authorize``): the session cookie, ``?token=<access_token>`` or ``?share=<token>``;
 without one the handshake is refused (HTTP 403). Every ``RECHECK_S`` the login or share link is checked
 again, so logout, revocation and expiry close an open stream (code 4401).
+
+A viewer that stays behind (its queue keeps dropping and never empties) for more than
+``KNEE_VIEWER_STALL_CLOSE_S`` is unsubscribed and closed with ``CLOSE_TOO_SLOW`` (4408): it should
+reconnect, and then starts from the live stream instead of from whatever is still stuck in its network
+buffers. The close frame goes out behind the data already buffered for it (``CLOSE_WAIT_S`` at most).
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import logging
 from typing import Any, Literal
 
 import orjson
@@ -29,7 +35,10 @@ from app.services.hub import Hub, TextMessage, Viewer
 from app.services.sessions import SessionError, SessionManager
 
 router = APIRouter(tags=["websocket"])
+log = logging.getLogger(__name__)
 RECHECK_S = 5.0
+CLOSE_TOO_SLOW = 4408
+CLOSE_WAIT_S = 10.0
 
 
 def _session_status(ws: WebSocket, session_id: int) -> dict[str, Any] | None:
@@ -104,18 +113,28 @@ async def session_stream(
         return
     viewer = hub.subscribe(session_id, maxlen=ws.app.state.settings.viewer_queue_len)
     sender = asyncio.create_task(_sender(ws, viewer, binary=format == "binary"))
+    stall_s: float = ws.app.state.settings.viewer_stall_close_s
+    loop = asyncio.get_running_loop()
+    next_recheck = loop.time() + RECHECK_S
+    too_slow = False
     try:
         await ws.send_text(wire.json_text({**status, "format": format}))
         while True:
             try:
-                text = await asyncio.wait_for(ws.receive_text(), timeout=RECHECK_S)
+                text = await asyncio.wait_for(ws.receive_text(), timeout=min(RECHECK_S, stall_s / 4))
             except TimeoutError:
+                text = None
+            if viewer.behind_s() > stall_s:
+                too_slow = True
+                break
+            if loop.time() >= next_recheck:
+                next_recheck = loop.time() + RECHECK_S
                 if not await run_in_threadpool(principal.still_valid, ws.app.state.engine):
                     await ws.close(code=4401, reason="signed out, or the share link was revoked or expired")
                     break
-                continue
-            reply = await _control(manager, principal, session_id, text)
-            viewer.put(TextMessage(reply))
+            if text is not None:
+                reply = await _control(manager, principal, session_id, text)
+                viewer.put(TextMessage(reply))
     except (WebSocketDisconnect, RuntimeError):
         pass
     finally:
@@ -123,3 +142,13 @@ async def session_stream(
         sender.cancel()
         with contextlib.suppress(asyncio.CancelledError, WebSocketDisconnect, RuntimeError):
             await sender
+    if too_slow:
+        log.info(
+            "viewer of session %s closed: behind for %.0f s, %d messages dropped",
+            session_id,
+            viewer.behind_s(),
+            viewer.dropped,
+        )
+        reason = f"viewer too slow: behind for more than {stall_s:g} s; reconnect to resync"
+        with contextlib.suppress(TimeoutError, WebSocketDisconnect, RuntimeError):
+            await asyncio.wait_for(ws.close(code=CLOSE_TOO_SLOW, reason=reason), timeout=CLOSE_WAIT_S)
