@@ -45,6 +45,26 @@ export function toLogin() {
   location.href = `/login.html?next=${next}`;
 }
 
+/** End this login (the server deletes the token and both cookies), then show the login page. */
+export async function logout() {
+  try {
+    await api("POST", "/api/auth/logout");
+  } finally {
+    location.href = "/login.html";
+  }
+}
+
+/** Wire the header's "Log out" button (hidden for a share-link watcher, who has no login). */
+export function setUpLogout() {
+  const button = $("#logout");
+  if (!button) return;
+  if (SHARE) {
+    button.hidden = true;
+    return;
+  }
+  button.addEventListener("click", () => logout().catch(() => {}));
+}
+
 export async function api(method, path, body) {
   const init = { method, headers: authHeaders(method), credentials: "same-origin" };
   if (body !== undefined) {

@@ -5,7 +5,9 @@
 // A signed-in clinician can share a live session read-only (expiring, revocable links); opened with
 // ?share=TOKEN the page is watch-only: no zero pose, stop, export or share controls, and when the link
 // expires or is revoked (the stream closes with 4401) the page says so instead of freezing.
-import { $, SHARE, api, el, fmt, fmtDate, parseTime, shareEnded, toLogin, withShare, wsUrl } from "./api.js";
+import {
+  $, SHARE, api, el, fmt, fmtDate, parseTime, setUpLogout, shareEnded, toLogin, withShare, wsUrl,
+} from "./api.js";
 
 const SID = Number(location.pathname.match(/\/sessions\/(\d+)/)?.[1]);
 const WINDOW_S = 15; // live angle chart span
@@ -708,6 +710,7 @@ async function main() {
     return;
   }
   if (SHARE) applyWatchMode();
+  setUpLogout();
   $("#export-csv").href = `/api/sessions/${SID}/export.csv`;
   $("#export-csv").setAttribute("download", `session-${SID}.csv`);
   $("#export-json").href = `/api/sessions/${SID}/export.json`;

@@ -1,5 +1,5 @@
 // Sessions page: start a session (simulator / serial / upload), list subjects and sessions, ROM trends.
-import { $, api, el, fmt, fmtDate, parseTime, uploadWithProgress, wsUrl } from "./api.js";
+import { $, api, el, fmt, fmtDate, parseTime, setUpLogout, uploadWithProgress, wsUrl } from "./api.js";
 
 const NEW_SUBJECT = "__new__";
 const DAY = 86400;
@@ -257,6 +257,7 @@ if (SHARE_TARGET) {
   document.body.hidden = true;
   location.replace(SHARE_TARGET); // no lists for a share link: never load them (nor go to the login page)
 } else {
+  setUpLogout();
   form.addEventListener("submit", submit);
   form.addEventListener("change", syncForm);
   syncForm();
