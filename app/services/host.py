@@ -16,7 +16,8 @@ results out, one list of messages per tick:
 ``("reply", request_id, ok, value)``, ``("store_error", sid | None, reason, dropped_samples)``.
 
 Raw samples do not go to the server: the host stores them itself (``app.services.storage``), in ≤ 1 s
-chunks written at least every ``CHUNK_MAX_WALL_S``, before it hands over the tick's results. ``storage``
+chunks: every ``STORE_PERIOD_S`` it closes every session's open chunk and writes them all in one
+transaction, before it hands over the tick's results. ``storage``
 in the status message: ``stored_samples``, ``lag_s`` (now minus the arrival of the newest stored
 sample: what a crash now would lose) and ``lag_max_s`` (the largest lag just before a write, since the
 session started).
@@ -48,7 +49,9 @@ FRAME_FLUSH_S = 0.04  # angle batches at 25 Hz
 PARTICLE_PERIOD_S = 0.1  # particle clouds at 10 Hz
 STATUS_PERIOD_S = 1.0
 CHUNK_MAX_SPAN_S = 1.0  # a raw chunk covers at most 1 s of samples ...
-CHUNK_MAX_WALL_S = 0.5  # ... and is written at least twice a second (a crash loses at most ~0.5 s)
+STORE_PERIOD_S = 0.25  # ... and every session's open chunk is stored 4 times a second, all in one
+# transaction per host: a crash loses ~0.25 s plus the host's own backlog (BENCHMARKS.md "Load": 0.5 s
+# left a worst case of 0.86 s at 20 sessions x 5 viewers on 2 saturated cores)
 MAX_PARTICLES = 256
 MAX_SAMPLES_PER_POLL = 500  # a fast replay yields the loop to the other sessions this often
 _NAN3 = np.full(3, np.nan)
@@ -170,7 +173,6 @@ class LiveSession:
         self.chunk_seq = 0
         self.chunk_has_mag = False
         now = time.time()
-        self.chunk_wall0 = now
         self.last_frames = now
         self.last_particles = now
         self.last_status = now
@@ -185,8 +187,6 @@ class LiveSession:
             self._one(t_wall, s)
         if self.frames and now - self.last_frames >= FRAME_FLUSH_S:
             self.flush_frames(now)
-        if self.raw_t and now - self.chunk_wall0 >= CHUNK_MAX_WALL_S:
-            self.flush_chunk(now)
         if self.index and now - self.last_particles >= PARTICLE_PERIOD_S:
             self.send_particles(now)
         if now - self.last_status >= STATUS_PERIOD_S:
@@ -195,7 +195,7 @@ class LiveSession:
 
     def _one(self, t_wall: float, s: Any) -> None:
         if self.raw_t and s.t - self.raw_t[0] >= CHUNK_MAX_SPAN_S:
-            self.flush_chunk(time.time())
+            self.flush_chunk()
         f = self.pipe.update(s)
         self.last_t = s.t
         flags = (wire.FLAG_CONVERGED if f.converged else 0) | (wire.FLAG_STILL if f.still else 0)
@@ -235,7 +235,8 @@ class LiveSession:
             self.frames = []
         self.last_frames = now
 
-    def flush_chunk(self, now: float) -> None:
+    def flush_chunk(self) -> None:
+        """Close the open chunk (if any) and queue it in the host's store."""
         if self.raw_t:
             t = np.asarray(self.raw_t, dtype="<f8")
             data = np.asarray(self.raw, dtype="<f4")
@@ -253,7 +254,6 @@ class LiveSession:
             self.chunk_seq += 1
             self.raw, self.raw_t, self.angle = [], [], []
             self.chunk_has_mag = False
-        self.chunk_wall0 = now
 
     def send_particles(self, now: float) -> None:
         cloud = self.pipe.particle_cloud(max_count=MAX_PARTICLES)
@@ -290,7 +290,7 @@ class LiveSession:
         now = time.time()
         self.source.close()
         self.flush_frames(now)
-        self.flush_chunk(now)
+        self.flush_chunk()
         self.send_status(now)
         return summary_fields(self.pipe.summary())
 
@@ -327,7 +327,7 @@ def run_host(
     next_tick = time.monotonic()
     running = True
     out: list[Any] = []  # shared with every LiveSession; handed over (copied) and cleared each tick
-    last_parent_check = time.time()
+    last_parent_check = last_store = time.time()
     while running:
         # Commands first, waiting at most until the next tick.
         while True:
@@ -354,6 +354,10 @@ def run_host(
             except Exception as err:
                 _fail(live, err, out)
                 del sessions[sid]
+        if now - last_store >= STORE_PERIOD_S:
+            last_store = now
+            for live in sessions.values():
+                live.flush_chunk()
         _store(store, sessions, out)
         if out:
             results.put(list(out))

@@ -4,7 +4,7 @@ The host that computes a session's frames also stores its chunks: once per tick,
 in that tick goes into one transaction (``crud.add_chunks``), before the tick's results are handed to
 the server. So storage never waits for the server process, whose event loop is the busiest part under
 many viewers (BENCHMARKS.md "Load"), and a ``kill -9`` loses at most the chunk being filled (at most
-``host.CHUNK_MAX_WALL_S`` of samples, plus what the host has not processed yet).
+``host.STORE_PERIOD_S`` of samples, plus what the host has not processed yet).
 
 Failures: an ``OperationalError`` (database locked past the busy timeout, disk full, I/O) keeps the
 chunks and retries them after ``RETRY_S``; any other error (the session row is gone, a duplicate

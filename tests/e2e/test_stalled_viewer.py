@@ -221,7 +221,7 @@ def test_stalled_viewer_does_not_slow_the_others(live_server: LiveServer) -> Non
         lat = np.concatenate(rd.latencies)
         assert np.percentile(lat, 99) < 2.0, np.percentile(lat, [50, 99, 100])
 
-    # The worker kept writing samples at ~100 Hz (stored in 0.5 s chunks) the whole time.
+    # The worker kept writing samples at ~100 Hz (stored 4 times a second) the whole time.
     (t0, n0), (t1, n1) = samples[1], samples[-1]
     assert t1 - t0 >= 8.0, samples
     rate = (n1 - n0) / (t1 - t0)
