@@ -100,7 +100,12 @@ A_EV_LAST = A_EV_MT + 1  # motion time of the newest window row
 A_EV_EVAL = A_EV_LAST + 1  # motion time of the last evaluation
 A_EV_RATE = A_EV_EVAL + 1  # mean ‖u1‖² + ‖u2‖² over the window (rad²/s²)
 A_IMPLAUSIBLE_T = A_EV_RATE + 1  # s the converged angle has been beyond K_MAX_PLAUSIBLE
-N_ASTATE = A_IMPLAUSIBLE_T + 1
+A_PRE_J1 = A_IMPLAUSIBLE_T + 1  # 3 slots each: j1 and s·j2 just before an axis re-initialisation
+A_PRE_J2 = A_PRE_J1 + 3
+A_SNAP = A_PRE_J2 + 3  # N_RING × 6 slots: j1, s·j2 at the start of each 1 s block (converged)
+A_FLEX_FROZEN = A_SNAP + 6 * N_RING  # 1 from a re-initialisation to the next zero pose: f is kept
+N_ASTATE = A_FLEX_FROZEN + 1
+SAME_AXIS_COS = math.cos(math.radians(10.0))  # an axis that did not slip is back within this
 
 # branch-evidence window (N_EV, 10): one row per EV_SPACING_S of motion: u1 = R1 g1, u2 = R2 g2 (rad/s,
 # each sensor's own earth frame) and q1 (wxyz). It is re-scored with the *current* axis and δ, so
@@ -137,7 +142,9 @@ class AngleParams:
     # and their residuals differ only by noise and axis error
     branch_min_separation: float = 0.01
     fusion_tau_s: float = 0.3
-    fusion_tau_unconverged_s: float = 2.0  # trust the gyro more while the axis is uncertain
+    # while the axis is uncertain the gyro rate along it is as wrong as eq. 3.9: follow eq. 3.9 at
+    # about the same pace, so the output catches up as soon as the axis is found
+    fusion_tau_unconverged_s: float = 0.3
     still_gyro_rad_s: float = 0.15
     still_acc_m_s2: float = 0.6  # | ‖acc‖ − g | below this for both sensors
     zero_pose_window_s: float = 1.0
@@ -413,6 +420,7 @@ def track_zero_pose(
             _set_zero(zq, CUR1, CUR2)
     if events:
         st[A_ALPHA_INIT] = 0.0
+        st[A_FLEX_FROZEN] = 0.0
         st[A_FLEX_POS] = 0.0
         st[A_FLEX_NEG] = 0.0
         st[A_LOCK_POS] = 0.0
@@ -426,10 +434,10 @@ def track_zero_pose(
 def _restart_flexion_sign(st: FloatArray) -> None:
     """The angle's geometry changed (branch or j2 sign): decide f again from new excursions.
 
-    Not while re-converging after a re-initialisation: the excursions are then measured against a
-    zero pose of the old mounting, and the thigh's j1 (which kept its sign) carries f over the slip.
+    Not after a re-initialisation (until the next zero pose): the excursions would be measured
+    against a zero pose of the old mounting; f is carried over the slip instead (see angle_step).
     """
-    if st[A_ANCHOR_PENDING] != 0.0:
+    if st[A_FLEX_FROZEN] != 0.0:
         return
     st[A_FLEX_LOCKED] = 0.0
     st[A_FLEX_POS] = 0.0
@@ -474,18 +482,24 @@ def score_branches(st: FloatArray, ev: FloatArray, j1: FloatArray, delta: float,
 
 
 @nb.njit(cache=True)
-def _decisive(cfg: FloatArray, st: FloatArray, better: int) -> bool:
-    """Does the window clearly favour branch ``better`` over the other one?"""
+def _decisive(cfg: FloatArray, st: FloatArray, better: int, strict: bool) -> bool:
+    """Does the window clearly favour branch ``better`` over the other one?
+
+    ``strict`` (to overrule the magnetometer): a three times smaller ratio and larger separation;
+    an axis a few degrees off in squats already tips the plain test, a heading error of > 90° that
+    only this can reveal is rare.
+    """
     e_b = st[A_E0 + better]
     e_o = st[A_E0 + 1 - better]
-    return bool(e_b < cfg[K_BRANCH_RATIO] * e_o and e_o - e_b > cfg[K_BRANCH_SEP] * st[A_EV_RATE])
+    k = 3.0 if strict else 1.0
+    return bool(e_b * k < cfg[K_BRANCH_RATIO] * e_o and e_o - e_b > k * cfg[K_BRANCH_SEP] * st[A_EV_RATE])
 
 
 @nb.njit(cache=True)
 def heading_and_branch(
     cfg: FloatArray, st: FloatArray, r1: FloatArray, r2: FloatArray, j1: FloatArray, j2: FloatArray,
     g1: FloatArray, g2: FloatArray, dt: float, moving: bool, converged: bool, mag_recent: bool,
-    work: FloatArray, q1: FloatArray, ev: FloatArray,
+    work: FloatArray, q1: FloatArray, ev: FloatArray, axis_ok: bool,
 ) -> int:  # fmt: skip
     """Update the hinge-based relative heading δ and its branch. Returns EV_BRANCH on a switch.
 
@@ -533,7 +547,11 @@ def heading_and_branch(
             score_branches(st, ev, j1, st[A_DELTA], work)
             cur = int(st[A_BRANCH])
             other = 1 - cur
-            if _decisive(cfg, st, other):
+            # the scores are only as good as the axis they use: the gyro evidence decides only on a
+            # roughly known axis (``axis_ok``) without a magnetometer, a converged one to overrule
+            # the magnetometer's prior
+            trusted = converged if mag_recent else axis_ok
+            if trusted and _decisive(cfg, st, other, mag_recent):
                 st[A_BRANCH] = float(other)
                 _restart_flexion_sign(st)
                 events |= EV_BRANCH
@@ -541,7 +559,7 @@ def heading_and_branch(
                 # both sensors see the magnetic field: their headings already agree, δ ≈ 0 is the
                 # natural branch; only decisive gyro evidence (a disturbed field) overrides it
                 preferred = 0 if abs(_wrap(st[A_DELTA])) <= 0.5 * math.pi else 1
-                if preferred != cur and not _decisive(cfg, st, cur):
+                if preferred != cur and not (trusted and _decisive(cfg, st, cur, True)):
                     st[A_BRANCH] = float(preferred)
                     _restart_flexion_sign(st)
                     events |= EV_BRANCH
@@ -584,7 +602,7 @@ def angle_step(
     alpha_0 = eq39_angle(rzero1, rzero2, j1, j2s, work)
     meas = _wrap(alpha_m - alpha_0)
 
-    if st[A_FLEX_LOCKED] != 0.0 and st[A_ANCHOR_PENDING] == 0.0:
+    if st[A_FLEX_LOCKED] != 0.0 and st[A_FLEX_FROZEN] == 0.0:
         # f was decided for the axis lines of that time: follow a sign flip of both, decide again
         # when the estimate has moved to other lines (the cloud left a wrong mode it had settled in)
         c1 = j1[0] * st[A_LOCK_J1] + j1[1] * st[A_LOCK_J1 + 1] + j1[2] * st[A_LOCK_J1 + 2]
@@ -597,7 +615,7 @@ def angle_step(
                 st[A_LOCK_J1 + k] = j1[k]
                 st[A_LOCK_J2 + k] = j2s[k]
             events |= EV_BRANCH
-    if spread_rad < 8.0 * cfg[K_CONV_HINT] and st[A_ANCHOR_PENDING] == 0.0:
+    if spread_rad < 8.0 * cfg[K_CONV_HINT] and st[A_FLEX_FROZEN] == 0.0:
         st[A_FLEX_POS] = max(st[A_FLEX_POS], meas)
         st[A_FLEX_NEG] = max(st[A_FLEX_NEG], -meas)
         if st[A_FLEX_LOCKED] == 0.0:
@@ -632,6 +650,18 @@ def angle_step(
         # with the old mounting. Continue from the gyro-integrated angle for now, then (below) shift
         # the zero so the extended-knee minimum matches the one before the slip.
         st[A_ANCHOR_PENDING] = 0.0
+        # usually one sensor slipped and the other kept its axis: that one's axis (back within 10°
+        # of its pre-slip line) tells whether the re-found pair has the opposite sign, which would
+        # mirror the angle; if both are back with opposite signs, nothing is known and f stays
+        c1 = j1[0] * st[A_PRE_J1] + j1[1] * st[A_PRE_J1 + 1] + j1[2] * st[A_PRE_J1 + 2]
+        c2 = j2s[0] * st[A_PRE_J2] + j2s[1] * st[A_PRE_J2 + 1] + j2s[2] * st[A_PRE_J2 + 2]
+        # a zero snapshot (no converged axis then) gives c = 0: no evidence
+        same1 = abs(c1) > SAME_AXIS_COS
+        same2 = abs(c2) > SAME_AXIS_COS
+        if (same1 and c1 < 0.0 and not (same2 and c2 > 0.0)) or (same2 and c2 < 0.0 and not same1):
+            f = -f
+            st[A_FLEX] = f
+        # start from the held angle; the window below then matches the extended-knee minimum
         st[A_ANCHOR] = _wrap(st[A_ALPHA] - f * meas)
         for k in range(3):  # the new mounting's axis lines carry the locked f from here on
             st[A_LOCK_J1 + k] = j1[k]
@@ -639,12 +669,17 @@ def angle_step(
         st[A_WIN_LEFT] = 4.0
         st[A_WIN_MIN] = math.inf
     target = f * meas + st[A_ANCHOR]
+    if st[A_ALPHA_INIT] != 0.0:
+        # meas is wrapped to ±π; keep the target on the output's own turn, so no reset and no
+        # window minimum ever jumps by a full turn
+        target = st[A_ALPHA] + _wrap(target - st[A_ALPHA])
     if st[A_WIN_LEFT] > 0.0 and converged:
         st[A_WIN_MIN] = min(st[A_WIN_MIN], target)
         st[A_WIN_LEFT] -= dt
         if st[A_WIN_LEFT] <= 0.0 and math.isfinite(st[A_PRE_MIN]) and math.isfinite(st[A_WIN_MIN]):
-            st[A_ANCHOR] += st[A_PRE_MIN] - st[A_WIN_MIN]
-            target = f * meas + st[A_ANCHOR]
+            shift = st[A_PRE_MIN] - st[A_WIN_MIN]
+            st[A_ANCHOR] += shift
+            target += shift
             events |= EV_BRANCH
     if events or st[A_ALPHA_INIT] == 0.0:
         st[A_ALPHA] = target
@@ -656,20 +691,27 @@ def angle_step(
         pred = st[A_ALPHA] + dt * rate
         gain = min(1.0, dt / (cfg[K_FUSION_TAU] if converged else cfg[K_FUSION_TAU_UNCONV]))
         if st[A_ANCHOR_PENDING] != 0.0:
-            gain = 0.0  # re-converging: gyro only
-        st[A_ALPHA] = pred + gain * _wrap(target - pred)
+            # re-converging after a slip: neither eq. 3.9 nor the rate along the (unknown) new axis
+            # means anything yet; hold the pre-slip extended-knee angle (see note_reinitialisation)
+            pred = st[A_ALPHA]
+            gain = 0.0
+        st[A_ALPHA] = _wrap(pred + gain * _wrap(target - pred))  # a knee angle: within ±180°
     if st[A_T] - st[A_BLOCK_T0] >= 1.0:
         st[A_BLOCK_T0] = st[A_T]
         pos = (int(st[A_RING_POS]) + 1) % N_RING
         st[A_RING_POS] = pos
         st[A_RING + pos] = math.inf
+        good = converged and st[A_ANCHOR_PENDING] == 0.0
+        for k in range(3):
+            st[A_SNAP + 6 * pos + k] = j1[k] if good else 0.0
+            st[A_SNAP + 6 * pos + 3 + k] = j2s[k] if good else 0.0
     if converged and st[A_ANCHOR_PENDING] == 0.0 and st[A_WIN_LEFT] <= 0.0:
         slot = A_RING + int(st[A_RING_POS])
         st[slot] = min(st[slot], st[A_ALPHA])
     st[A_BIAS] = -math.degrees(f * alpha_0)
     # an impossible knee angle under an undecided branch: the other branch it is (see max_plausible_deg)
     cur = int(st[A_BRANCH])
-    if converged and abs(st[A_ALPHA]) > cfg[K_MAX_PLAUSIBLE] and not _decisive(cfg, st, cur):
+    if converged and abs(st[A_ALPHA]) > cfg[K_MAX_PLAUSIBLE] and not _decisive(cfg, st, cur, False):
         st[A_IMPLAUSIBLE_T] += dt
         if st[A_IMPLAUSIBLE_T] >= cfg[K_IMPLAUSIBLE_HOLD]:
             st[A_IMPLAUSIBLE_T] = 0.0
@@ -684,13 +726,23 @@ def angle_step(
 
 @nb.njit(cache=True)
 def note_reinitialisation(st: FloatArray) -> None:
-    """The axis filter re-initialised: keep the recent minimum flexion, re-anchor after re-convergence."""
+    """The axis filter re-initialised: keep the recent minimum flexion and the axes from before the
+    slip, re-anchor after re-convergence."""
+    if st[A_ANCHOR_PENDING] == 0.0:  # a second re-initialisation before re-converging keeps the first
+        # the axes of RING_SKIP blocks ago: the slip had already corrupted the estimate by the time
+        # it was detected
+        slot = A_SNAP + 6 * ((int(st[A_RING_POS]) - RING_SKIP) % N_RING)
+        for k in range(6):
+            st[A_PRE_J1 + k] = st[slot + k]
     st[A_ANCHOR_PENDING] = 1.0
+    st[A_FLEX_FROZEN] = 1.0
     pos = int(st[A_RING_POS])
     pre = math.inf
     for back in range(RING_SKIP, N_RING):
         pre = min(pre, st[A_RING + (pos - back) % N_RING])
     st[A_PRE_MIN] = pre
+    if math.isfinite(pre):
+        st[A_ALPHA] = pre  # the slip corrupted the last seconds of output: back to a known pose
     st[A_RING : A_RING + N_RING] = math.inf
     st[A_WIN_LEFT] = 0.0
     st[A_EV_N] = 0.0  # the mounting may have changed: score the branch on new motion only

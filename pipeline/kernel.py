@@ -22,6 +22,7 @@ from pipeline.angle import (
     A_T,
     EV_BRANCH,
     EV_ZERO_POSE,
+    K_CONV_HINT,
     K_MAX_DT,
     angle_step,
     heading_and_branch,
@@ -62,6 +63,8 @@ O_DELTA = 16
 N_OUT = 17
 
 EV_REP = 64
+# the branch evidence is trusted once the axis cloud is within this many convergence spreads
+AXIS_OK_FACTOR = 3.0
 
 
 @nb.njit(cache=True)
@@ -102,9 +105,13 @@ def run_block(
         if mag[k] != 0.0:
             kst[A_MAG_T] = t[k]
         mag_recent = t[k] - kst[A_MAG_T] < 1.0
+        axis_ok = (
+            asc[S_CONVERGED] != 0.0
+            or max(asc[S_SPREAD1], asc[S_SPREAD2]) < AXIS_OK_FACTOR * kcfg[K_CONV_HINT]
+        )
         events |= heading_and_branch(
             kcfg, kst, r1, r2, est[0], est[1], g1[k], g2[k], dt, not still, asc[S_CONVERGED] != 0.0,
-            mag_recent, work, q1[k], ev,
+            mag_recent, work, q1[k], ev, axis_ok,
         )  # fmt: skip
         if thesis:
             rotz_matrix(kst[A_DELTA_FULL], rz)

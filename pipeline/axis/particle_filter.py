@@ -72,7 +72,8 @@ C_GN_SPACING = 30
 C_GN_CHECK_EVERY = 31
 C_GN_CHECK_GAIN = 32
 C_GN_CHECK_MIN_DEG = 33
-N_CFG = 34
+C_GN_PLANAR = 34
+N_CFG = 35
 
 # --- indices into the float64 scalar state array ---
 S_T_MOTION = 0  # s of informative motion since (re)initialisation
@@ -143,7 +144,7 @@ class AxisParams:
     refine_window: int = 512  # rows
     refine_spacing_s: float = 0.02
     refine_every: int = 10  # new rows between refinements while searching
-    refine_min_samples: int = 50
+    refine_min_samples: int = 25  # rows (0.5 s of motion)
     # after convergence: every refine_check_every_s of motion, refine from fresh starting points; a
     # minimum more than refine_check_min_deg away that explains the window refine_check_gain times
     # better than the estimate gets particles (escape from a wrong mode the cloud settled in)
@@ -152,6 +153,7 @@ class AxisParams:
     refine_check_min_deg: float = 5.0
     refine_fraction: float = 0.2  # share of particles moved to the refined axes
     refine_iterations: int = 6
+    refine_planar_dominance: float = 0.9  # above this for both gyros, no Gauss-Newton (see _refine_move)
     # planar motion (squats): when a gyro turns about one direction only (dominance of its second
     # moment above this), Seel's constraint has a family of solutions; that direction is then the
     # axis itself, so it becomes a weak prior, ramping in from this dominance to 1
@@ -206,6 +208,7 @@ class AxisParams:
         c[C_GN_CHECK_EVERY] = self.refine_check_every_s
         c[C_GN_CHECK_GAIN] = self.refine_check_gain
         c[C_GN_CHECK_MIN_DEG] = math.radians(self.refine_check_min_deg)
+        c[C_GN_PLANAR] = self.refine_planar_dominance
         return c
 
 
@@ -304,14 +307,15 @@ def _update_moment(m: FloatArray, g: FloatArray, a: float) -> None:
 @nb.njit(cache=True)
 def _move_to(
     cfg: FloatArray, sc: FloatArray, p1: FloatArray, p2: FloatArray, logw: FloatArray, w: FloatArray,
-    j1: FloatArray, j2: FloatArray, rng: np.random.Generator,
+    j1: FloatArray, j2: FloatArray, rng: np.random.Generator, at_top: bool,
 ) -> None:  # fmt: skip
-    """Move the lightest particles next to (j1, j2), at the weight of the heaviest (resample-move)."""
+    """Move the lightest particles next to (j1, j2) (resample-move), at the weight of the heaviest
+    (``at_top``) or of the median particle (the data that follow decide whether they win)."""
     n_move = int(cfg[C_GN_FRAC] * p1.shape[0])
     order = np.argsort(w)
     spread = max(sc[S_SPREAD1], sc[S_SPREAD2])
     sigma = min(max(0.3 * spread, cfg[C_ROUGH_MIN]), cfg[C_ROUGH_MAX])
-    top = logw.max()
+    top = logw.max() if at_top else logw[order[order.shape[0] // 2]]
     for k in range(n_move):
         i = order[k]
         draw_around(p1, i, j1, sigma, rng)
@@ -333,8 +337,18 @@ def _refine_move(
     best1 = est[0].copy()
     best2 = est[1].copy()
     current = seel_window_cost(buf, n, best1, best2)
+    dom1 = dominant_direction(m1, dir1)
+    dom2 = dominant_direction(m2, dir2)
+    if min(dom1, dom2) > cfg[C_GN_PLANAR]:
+        # both segments turn about one direction each (squats): Seel's residual then has a family of
+        # minima and Gauss-Newton drifts along it to fit the noise; the dominant directions are the
+        # axes themselves, so offer them unrefined and leave the rest to the filter
+        if seel_window_cost(buf, n, dir1, dir2) < 0.95 * current:
+            _move_to(cfg, sc, p1, p2, logw, w, dir1.copy(), dir2.copy(), rng, True)
+            return True
+        return False
     best = refine_seel(buf, n, best1, best2, int(cfg[C_GN_ITERS]))
-    if dominant_direction(m1, dir1) > 0.0 and dominant_direction(m2, dir2) > 0.0:
+    if dom1 > 0.0 and dom2 > 0.0:
         c1 = dir1.copy()
         c2 = dir2.copy()
         cost = refine_seel(buf, n, c1, c2, int(cfg[C_GN_ITERS]))
@@ -342,7 +356,7 @@ def _refine_move(
             best, best1, best2 = cost, c1, c2
     if not best < 0.95 * current:
         return False
-    _move_to(cfg, sc, p1, p2, logw, w, best1, best2, rng)
+    _move_to(cfg, sc, p1, p2, logw, w, best1, best2, rng, True)
     return True
 
 
@@ -393,7 +407,7 @@ def _escape_check(
             b2[:] = c2
             found = True
     if found:
-        _move_to(cfg, sc, p1, p2, logw, w, b1, b2, rng)
+        _move_to(cfg, sc, p1, p2, logw, w, b1, b2, rng, False)
         sc[S_CHECKS] += 1.0
     return found
 
