@@ -475,7 +475,7 @@ def main() -> None:
     )
     print(
         f"# {platform.node()} · {cpu} · nproc {os.cpu_count()} · Python {platform.python_version()} ·"
-        f" workers {args.workers} · {args.clients} client processes + 1 /healthz process ·"
+        f" workers {args.workers} · {args.clients} client processes + 1 /healthz process + 1 storage reader ·"
         f" {r['seconds']:.0f} s after {args.warmup:.0f} s warm-up · stalls of {args.stall_s:.0f} s ·"
         f" load average (1 min) {r['load'][0]:.1f} at the start, {r['load'][1]:.1f} at the end of the window"
     )
