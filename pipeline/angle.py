@@ -29,6 +29,8 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
+from pipeline.joint_center import N_JCOL, joint_row, score_joint_branches
+
 FloatArray = NDArray[np.float64]
 
 # --- configuration indices ---
@@ -49,7 +51,9 @@ K_CONV_HINT = 13  # rad, the axis filter's convergence spread
 K_BRANCH_SEP = 14
 K_MAX_PLAUSIBLE = 15
 K_IMPLAUSIBLE_HOLD = 16
-N_KCFG = 17
+K_JOINT_RATIO = 17
+K_JOINT_SEP = 18
+N_KCFG = 19
 
 # --- state indices ---
 A_T = 0  # s since the first sample
@@ -104,12 +108,19 @@ A_PRE_J1 = A_IMPLAUSIBLE_T + 1  # 3 slots each: j1 and s·j2 just before an axis
 A_PRE_J2 = A_PRE_J1 + 3
 A_SNAP = A_PRE_J2 + 3  # N_RING × 6 slots: j1, s·j2 at the start of each 1 s block (converged)
 A_FLEX_FROZEN = A_SNAP + 6 * N_RING  # 1 from a re-initialisation to the next zero pose: f is kept
-N_ASTATE = A_FLEX_FROZEN + 1
+A_PG = A_FLEX_FROZEN + 1  # 6 slots: previous g1, g2 (rad/s)
+A_GD = A_PG + 6  # 6 slots: low-passed ġ1, ġ2 (rad/s², τ = GD_TAU_S)
+A_EA0 = A_GD + 6  # joint-centre residuals of the two branches (m²/s⁴), see pipeline.joint_center
+A_EA1 = A_EA0 + 1
+N_ASTATE = A_EA1 + 1
+GD_TAU_S = 0.02
+EV_JOINT = 10  # first joint-evidence column of the window rows
 SAME_AXIS_COS = math.cos(math.radians(10.0))  # an axis that did not slip is back within this
 
-# branch-evidence window (N_EV, 10): one row per EV_SPACING_S of motion: u1 = R1 g1, u2 = R2 g2 (rad/s,
+# branch-evidence window (N_EV, 34): one row per EV_SPACING_S of motion: u1 = R1 g1, u2 = R2 g2 (rad/s,
 # each sensor's own earth frame) and q1 (wxyz). It is re-scored with the *current* axis and δ, so
 # evidence gathered while the axis was still wrong never outvotes what the converged axis says.
+# Columns EV_JOINT: hold the accelerometer evidence of pipeline.joint_center (joint_row).
 N_EV = 512
 EV_SPACING_S = 0.02
 EV_EVERY_S = 0.25  # motion time between re-scorings
@@ -156,6 +167,11 @@ class AngleParams:
     # heading branch undecided by the gyros; the wrong branch reads ~180° − α for a thigh held
     # horizontal. An angle beyond this for implausible_hold_s, with the branch undecided, switches it.
     max_plausible_deg: float = 170.0
+    # without a magnetometer, when the gyros cannot tell the branches apart, the accelerometers'
+    # joint-centre fit decides (pipeline.joint_center): the other branch's mean squared residual
+    # must be below this share of the current one's and lower by at least this much (m²/s⁴)
+    joint_switch_ratio: float = 0.5
+    joint_min_separation_m2_s4: float = 0.02
     implausible_hold_s: float = 0.5
 
     def to_array(self) -> FloatArray:
@@ -175,13 +191,15 @@ class AngleParams:
         c[K_MAX_DT] = self.max_dt_s
         c[K_MAX_PLAUSIBLE] = math.radians(self.max_plausible_deg)
         c[K_IMPLAUSIBLE_HOLD] = self.implausible_hold_s
+        c[K_JOINT_RATIO] = self.joint_switch_ratio
+        c[K_JOINT_SEP] = self.joint_min_separation_m2_s4
         c[K_FUSION_TAU_UNCONV] = self.fusion_tau_unconverged_s
         c[K_CONV_HINT] = math.radians(5.0)
         return c
 
 
 def new_angle_state() -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Fresh (scalar state (N_ASTATE,), quaternion rows (6, 4), branch-evidence window (N_EV, 10))."""
+    """Fresh (scalar state (N_ASTATE,), quaternion rows (6, 4), branch-evidence window (N_EV, 34))."""
     st = np.zeros(N_ASTATE)
     st[A_SIGN] = 1.0
     st[A_FLEX] = 1.0
@@ -191,7 +209,7 @@ def new_angle_state() -> tuple[FloatArray, FloatArray, FloatArray]:
     st[A_RING : A_RING + N_RING] = math.inf
     zq = np.zeros((6, 4))
     zq[ZQ1, 0] = zq[ZQ2, 0] = 1.0
-    return st, zq, np.zeros((N_EV, 10))
+    return st, zq, np.zeros((N_EV, EV_JOINT + N_JCOL))
 
 
 @nb.njit(cache=True)
@@ -496,10 +514,18 @@ def _decisive(cfg: FloatArray, st: FloatArray, better: int, strict: bool) -> boo
 
 
 @nb.njit(cache=True)
+def _joint_decisive(cfg: FloatArray, st: FloatArray, better: int) -> bool:
+    """Do the accelerometers (joint-centre fit, pipeline.joint_center) clearly favour ``better``?"""
+    e_b = st[A_EA0 + better]
+    e_o = st[A_EA0 + 1 - better]
+    return bool(e_b < cfg[K_JOINT_RATIO] * e_o and e_o - e_b > cfg[K_JOINT_SEP])
+
+
+@nb.njit(cache=True)
 def heading_and_branch(
     cfg: FloatArray, st: FloatArray, r1: FloatArray, r2: FloatArray, j1: FloatArray, j2: FloatArray,
     g1: FloatArray, g2: FloatArray, dt: float, moving: bool, converged: bool, mag_recent: bool,
-    work: FloatArray, q1: FloatArray, ev: FloatArray, axis_ok: bool,
+    work: FloatArray, q1: FloatArray, ev: FloatArray, axis_ok: bool, a1: FloatArray, a2: FloatArray,
 ) -> int:  # fmt: skip
     """Update the hinge-based relative heading δ and its branch. Returns EV_BRANCH on a switch.
 
@@ -527,6 +553,15 @@ def heading_and_branch(
         principal = 0.5 * math.atan2(st[A_HC_S], st[A_HC_C])
         step = (principal - st[A_DELTA] + 0.5 * math.pi) % math.pi - 0.5 * math.pi
         st[A_DELTA] += step
+    # rate derivatives for the joint-centre evidence (low-passed backward differences)
+    if dt > 0.0:
+        a_gd = min(1.0, dt / GD_TAU_S)
+        for k in range(3):
+            st[A_GD + k] += a_gd * ((g1[k] - st[A_PG + k]) / dt - st[A_GD + k])
+            st[A_GD + 3 + k] += a_gd * ((g2[k] - st[A_PG + 3 + k]) / dt - st[A_GD + 3 + k])
+    for k in range(3):
+        st[A_PG + k] = g1[k]
+        st[A_PG + 3 + k] = g2[k]
     events = 0
     if moving:
         st[A_EV_MT] += dt
@@ -540,11 +575,15 @@ def heading_and_branch(
                 ev[pos, 3 + k] = u2[k]
             for k in range(4):
                 ev[pos, 6 + k] = q1[k]
+            joint_row(
+                r1, r2, a1, a2, g1, g2, st[A_GD : A_GD + 3], st[A_GD + 3 : A_GD + 6], ev[pos, EV_JOINT:]
+            )
             st[A_EV_POS] = (pos + 1) % N_EV
             st[A_EV_N] = min(st[A_EV_N] + 1.0, N_EV)
         if st[A_EV_MT] - st[A_EV_EVAL] >= EV_EVERY_S and st[A_EV_N] >= EV_MIN_ROWS:
             st[A_EV_EVAL] = st[A_EV_MT]
             score_branches(st, ev, j1, st[A_DELTA], work)
+            score_joint_branches(ev[:, EV_JOINT:], int(st[A_EV_N]), st[A_DELTA], st[A_EA0 : A_EA0 + 2])
             cur = int(st[A_BRANCH])
             other = 1 - cur
             # the scores are only as good as the axis they use: the gyro evidence decides only on a
@@ -563,6 +602,12 @@ def heading_and_branch(
                     st[A_BRANCH] = float(preferred)
                     _restart_flexion_sign(st)
                     events |= EV_BRANCH
+            elif trusted and not _decisive(cfg, st, cur, False) and _joint_decisive(cfg, st, other):
+                # the gyros cannot tell (planar motion about a horizontal axis): the knee's
+                # acceleration, as seen from both sensors, can
+                st[A_BRANCH] = float(other)
+                _restart_flexion_sign(st)
+                events |= EV_BRANCH
     st[A_DELTA_FULL] = st[A_DELTA] + st[A_BRANCH] * math.pi
     return events
 
@@ -711,7 +756,8 @@ def angle_step(
     st[A_BIAS] = -math.degrees(f * alpha_0)
     # an impossible knee angle under an undecided branch: the other branch it is (see max_plausible_deg)
     cur = int(st[A_BRANCH])
-    if converged and abs(st[A_ALPHA]) > cfg[K_MAX_PLAUSIBLE] and not _decisive(cfg, st, cur, False):
+    roughly = spread_rad < 3.0 * cfg[K_CONV_HINT]  # the axis is roughly known (cf. kernel.AXIS_OK_FACTOR)
+    if roughly and abs(st[A_ALPHA]) > cfg[K_MAX_PLAUSIBLE] and not _decisive(cfg, st, cur, False):
         st[A_IMPLAUSIBLE_T] += dt
         if st[A_IMPLAUSIBLE_T] >= cfg[K_IMPLAUSIBLE_HOLD]:
             st[A_IMPLAUSIBLE_T] = 0.0

@@ -111,7 +111,7 @@ def run_block(
         )
         events |= heading_and_branch(
             kcfg, kst, r1, r2, est[0], est[1], g1[k], g2[k], dt, not still, asc[S_CONVERGED] != 0.0,
-            mag_recent, work, q1[k], ev, axis_ok,
+            mag_recent, work, q1[k], ev, axis_ok, a1[k], a2[k],
         )  # fmt: skip
         if thesis:
             rotz_matrix(kst[A_DELTA_FULL], rz)
