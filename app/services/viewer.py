@@ -73,12 +73,20 @@ def perpendicular_axis(j1: np.ndarray, u: np.ndarray) -> np.ndarray:
 
 
 def min_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(3, 3) smallest rotation taking unit vector ``a`` onto unit vector ``b`` (Rodrigues)."""
+    """(3, 3) smallest rotation taking unit vector ``a`` onto unit vector ``b`` (Rodrigues; for nearly
+    opposite vectors a half turn followed by a small rotation, which is as short up to ~1e-3 rad)."""
     v = np.cross(a, b)
     c = float(np.dot(a, b))
-    if c < -1 + 1e-9:  # opposite: half turn about any perpendicular
+    if c < -1 + 1e-6:
+        # (nearly) opposite: the formula below divides by 1 + c and loses ~1e-16 / (1 + c) of accuracy
+        # (1e-5 at 1 + c ~ 1e-10), so first a half turn about a perpendicular (a -> -a), then the
+        # well-conditioned small rotation -a -> b.
         p = perpendicular_axis(a, np.eye(3)[int(np.argmin(np.abs(a)))])
-        return 2 * np.outer(p, p) - np.eye(3)
+        half: np.ndarray = 2 * np.outer(p, p) - np.eye(3)
+        if c <= -1.0:
+            return half
+        turned: np.ndarray = min_rotation(-a, b) @ half
+        return turned
     vx = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
     out: np.ndarray = np.eye(3) + vx + vx @ vx / (1 + c)
     return out
