@@ -1,9 +1,14 @@
 """Sensor physics of the simulator: mounting, soft tissue, gyroscope/accelerometer/magnetometer, noise.
 
-For each output time t the true orientations R(t) = R_earth_sensor and positions p(t) are evaluated at t
-and t ± h (h = ``DIFF_STEP_S``): gyroscope ω = log(R(t−h)ᵀ R(t+h)) / 2h (body rate, sensor frame, error
-O(h²)); accelerometer R(t)ᵀ (p̈ − g), g = (0, 0, −9.81) m/s², p̈ the central second difference (so lever-arm
-centripetal and tangential terms are included); magnetometer R(t)ᵀ m_earth (+ disturbance).
+For each output time t the true orientations R(t) = R_earth_sensor and positions p(t) are evaluated at
+t, at t ± h (h = ``DIFF_STEP_S``) and at the previous sample time t⁻:
+- gyroscope ω = log(R(t⁻)ᵀ R(t)) / (t − t⁻), the mean body rate over the interval the sample closes
+  (sensor frame). That is what a real gyroscope's integrating, decimating output delivers and what the
+  orientation filters assume; an instantaneous ω(t) makes every filter lead by half a sample (2° of
+  knee angle in walking at 40 Hz);
+- accelerometer R(t)ᵀ (p̈ − g), g = (0, 0, −9.81) m/s², p̈ the central second difference (so lever-arm
+  centripetal and tangential terms are included);
+- magnetometer R(t)ᵀ m_earth (+ disturbance).
 """
 
 from __future__ import annotations
@@ -226,15 +231,19 @@ def measure(
     """Noise-free sensor signals and the truth at global times t (N,), of a motion starting at t_start."""
     n = t.shape[0]
     h = DIFF_STEP_S
-    R1, R2, p1, p2, seg, A2 = sensor_poses(world, motion, np.concatenate((t - h, t, t + h)), t_start)
+    # t⁻: the previous row's time (the first row of a block takes the next row's step)
+    step = np.diff(t, prepend=2.0 * t[0] - t[1]) if n > 1 else np.full(1, h)
+    R1, R2, p1, p2, seg, A2 = sensor_poses(
+        world, motion, np.concatenate((t - h, t, t + h, t - step)), t_start
+    )
     signals: dict[str, FloatArray] = {}
     truth_q: list[FloatArray] = []
     moving = np.zeros(n, dtype=bool)
     mag_disturbed = np.zeros((n, 2), dtype=bool)
     for k, (R, p) in enumerate(((R1, p1), (R2, p2))):
-        Rm, R0, Rp = R[:n], R[n : 2 * n], R[2 * n :]
-        gyr = log_so3(np.swapaxes(Rm, -1, -2) @ Rp) / (2.0 * h)
-        p_dd = (p[2 * n :] - 2.0 * p[n : 2 * n] + p[:n]) / (h * h)
+        R0, Rprev = R[n : 2 * n], R[3 * n :]
+        gyr = log_so3(np.swapaxes(Rprev, -1, -2) @ R0) / step[:, None]
+        p_dd = (p[2 * n : 3 * n] - 2.0 * p[n : 2 * n] + p[:n]) / (h * h)
         R0T = np.swapaxes(R0, -1, -2)
         acc = np.einsum("mij,mj->mi", R0T, p_dd + np.array([0.0, 0.0, GRAVITY_M_S2]))
         m_earth = np.broadcast_to(world.m_earth, (n, 3))

@@ -52,9 +52,10 @@ def angle_between_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def integrate_gyro(q0: np.ndarray, gyr: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Strapdown integration, second order: midpoint rate plus the coning term (dt²/12) ω_k × ω_k+1."""
+    """Strapdown integration with the simulator's convention: sample k is the mean body rate over the
+    interval (t_k-1, t_k] it closes, so one rotation vector gyr_k·dt per step (what VQF and AQUA do)."""
     dt = np.diff(t)[:, None]
-    rv = 0.5 * (gyr[:-1] + gyr[1:]) * dt + dt * dt / 12.0 * np.cross(gyr[:-1], gyr[1:])
+    rv = gyr[1:] * dt
     steps = quat.from_rotvec(rv)
     out = np.empty((t.shape[0], 4))
     out[0] = q0
@@ -94,7 +95,7 @@ def test_integrated_gyro_reproduces_orientation(exercise: str) -> None:
     for gyr, q in ((s.recording.gyr1, s.truth.q1), (s.recording.gyr2, s.truth.q2)):
         est = integrate_gyro(q[window][0], gyr[window], t)
         err = quat_angle_deg(est, q[window])
-        assert err.max() < 0.3, f"{exercise}: drift {err.max():.3f} deg over 10 s"
+        assert err.max() < 0.01, f"{exercise}: drift {err.max():.4f} deg over 10 s"
 
 
 def test_integrated_gyro_with_soft_tissue_at_high_rate() -> None:
@@ -103,7 +104,7 @@ def test_integrated_gyro_with_soft_tissue_at_high_rate() -> None:
     window = s.truth.t >= 2.0
     for gyr, q in ((s.recording.gyr1, s.truth.q1), (s.recording.gyr2, s.truth.q2)):
         est = integrate_gyro(q[window][0], gyr[window], s.truth.t[window])
-        assert quat_angle_deg(est, q[window]).max() < 0.3
+        assert quat_angle_deg(est, q[window]).max() < 0.01
 
 
 @pytest.mark.parametrize("exercise", EXERCISES)
@@ -112,7 +113,9 @@ def test_hinge_constraint_holds_for_ideal_hinge(exercise: str) -> None:
     j1, j2 = s.truth.j1, s.truth.j2
     lhs = np.linalg.norm(np.cross(s.recording.gyr1, j1), axis=1)
     rhs = np.linalg.norm(np.cross(s.recording.gyr2, j2), axis=1)
-    assert np.abs(lhs - rhs).max() < 1e-6
+    # exact for instantaneous rates; interval means (the gyroscope convention) of two frames that
+    # also turn about other axes meet it to O(dt²): < 1e-3 rad/s at 100 Hz
+    assert np.abs(lhs - rhs).max() < 1e-3
     # the earth-frame axes agree
     np.testing.assert_allclose(rotate(s.truth.q1, j1), rotate(s.truth.q2, j2), atol=1e-12)
     np.testing.assert_allclose(np.linalg.norm(j1, axis=1), 1.0, atol=1e-12)
@@ -133,7 +136,8 @@ def test_relative_rate_along_axis_integrates_to_angle(exercise: str) -> None:
     s = sim(5, exercise=exercise)
     rate = np.sum(s.recording.gyr2 * s.truth.j2, axis=1) - np.sum(s.recording.gyr1 * s.truth.j1, axis=1)
     t = s.truth.t
-    angle = np.concatenate(([0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(t))))
+    # each sample is the mean rate over the interval it closes
+    angle = np.concatenate(([0.0], np.cumsum(rate[1:] * np.diff(t))))
     err = np.rad2deg(angle) - (s.truth.angle_deg - s.truth.angle_deg[0])
     assert np.abs(err).max() < 0.1, f"{exercise}: {np.abs(err).max():.3f} deg"
 
