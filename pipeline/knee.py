@@ -89,7 +89,9 @@ class PipelineParams:
         rate_hz: nominal sample rate (Hz) for the orientation filters; None: 100 Hz online and the
             recording's median rate in ``process``.
         n_particles: particles of the axis filter.
-        model: "seel" (orientation-free, default) or "thesis" (relative-orientation constraint).
+        model: "hybrid" (default: Seel's orientation-free constraint plus the thesis's at a tenth of
+            its weight; measured best on the real hinge and with soft tissue, BENCHMARKS.md), "seel"
+            or "thesis" (relative-orientation constraint).
         zero_pose_window_s: still time needed for the automatic zero pose.
         auto_zero_pose: take the zero pose (0°) from the first still period at the start.
     """
@@ -98,7 +100,7 @@ class PipelineParams:
     orientation_params: AquaParams | VqfParams | None = None
     rate_hz: float | None = None
     n_particles: int = 300
-    model: str = "seel"
+    model: str = "hybrid"
     zero_pose_window_s: float = 1.0
     auto_zero_pose: bool = True
     axis: AxisParams = field(default_factory=AxisParams)

@@ -5,9 +5,9 @@ Both take gyroscope rates ``g1``, ``g2`` (3,) rad/s in their own sensor frames a
 
 - ``SEEL``: the orientation-free constraint ‖g1 × j1‖ − ‖g2 × j2‖ = 0 (Seel, Schauer & Raisch 2012,
   thesis eq. 3.2). It needs no orientation estimate and no relative heading.
-- ``HYBRID``: both terms summed: Seel's needs no heading, the thesis's keeps the axis observable when
-  thigh and shank rotate about the axis in proportion (squats), where Seel's alone has a family of
-  solutions.
+- ``HYBRID`` (the default): both terms summed, the thesis's scaled by ``AxisParams.hybrid_thesis_weight``:
+  Seel's needs no heading, the thesis's keeps the axis observable when thigh and shank rotate about
+  the axis in proportion (squats, much of gait), where Seel's alone has a family of solutions.
 - ``THESIS``: the thesis's system, eq. 3.3 / 3.5, with frames explicit (Rₙ = q_earth_sensorₙ):
   z1 = ‖(g1 − R1ᵀR2 g2) × j1‖, z2 = ‖(g2 − R2ᵀR1 g1) × j2‖. It needs the relative orientation, hence a
   good relative heading (magnetometer, or the hinge heading correction).

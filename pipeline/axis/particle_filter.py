@@ -73,7 +73,8 @@ C_GN_CHECK_EVERY = 31
 C_GN_CHECK_GAIN = 32
 C_GN_CHECK_MIN_DEG = 33
 C_GN_PLANAR = 34
-N_CFG = 35
+C_HYBRID_W = 35
+N_CFG = 36
 
 # --- indices into the float64 scalar state array ---
 S_T_MOTION = 0  # s of informative motion since (re)initialisation
@@ -114,7 +115,7 @@ class AxisParams:
     """
 
     n_particles: int = 300
-    model: str = "seel"
+    model: str = "hybrid"
     resampling: str = "residual_systematic"
     sigma0_rad_s: float = 0.05
     kappa: float = 0.1
@@ -154,6 +155,11 @@ class AxisParams:
     refine_fraction: float = 0.2  # share of particles moved to the refined axes
     refine_iterations: int = 6
     refine_planar_dominance: float = 0.9  # above this for both gyros, no Gauss-Newton (see _refine_move)
+    # model "hybrid": weight of the thesis term's log-likelihood. Seel's term needs no heading; the
+    # thesis term, even at a tenth, ties the axis to the relative rate (a converged axis 3x sooner
+    # on the real hinge, and soft-tissue walks no longer settle on a wrong member of Seel's family);
+    # at full weight a wrong early heading branch drags the axis along with it
+    hybrid_thesis_weight: float = 0.1
     # planar motion (squats): when a gyro turns about one direction only (dominance of its second
     # moment above this), Seel's constraint has a family of solutions; that direction is then the
     # axis itself, so it becomes a weak prior, ramping in from this dominance to 1
@@ -209,6 +215,7 @@ class AxisParams:
         c[C_GN_CHECK_GAIN] = self.refine_check_gain
         c[C_GN_CHECK_MIN_DEG] = math.radians(self.refine_check_min_deg)
         c[C_GN_PLANAR] = self.refine_planar_dominance
+        c[C_HYBRID_W] = self.hybrid_thesis_weight
         return c
 
 
@@ -456,7 +463,11 @@ def axis_step(
         best = seel_loglik(p1, p2, g1, g2, inv_two_var, ll)
         for i in range(n):
             logw[i] += ll[i]
-        best = max(best, thesis_loglik(p1, p2, d1, d2, inv_two_var, ll))
+        # the thesis term ties j1 to j2 through the relative orientation, whose heading comes from
+        # the axes themselves without a magnetometer: with one segment still (a seated thigh) that
+        # loop alone decides the still segment's axis, and it can settle on a wrong one
+        moving = min(1.0, math.sqrt(sc[S_RATE1]) / 0.3, math.sqrt(sc[S_RATE2]) / 0.3)
+        best = max(best, thesis_loglik(p1, p2, d1, d2, moving * cfg[C_HYBRID_W] * inv_two_var, ll))
     for i in range(n):
         logw[i] += ll[i]
     # planar-motion prior (see AxisParams.planar_dominance); only while the gyro actually moves
