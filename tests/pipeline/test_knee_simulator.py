@@ -39,8 +39,7 @@ def _rmse(err: np.ndarray, *, remove_offset: bool = False) -> float:
     ],
 )
 def test_angle_after_convergence(kw: dict[str, object], tol_deg: float) -> None:
-    # seed 0: a regression guard. Squats fail on some seeds (2 of 6 with a magnetometer, more without;
-    # BENCHMARKS.md), so this seed passing is not a claim that squats are solved.
+    # seed 0: a regression guard; the seeded sweeps below cover the cases that used to fail on some seeds
     truth, result = _run(0, **kw)
     late = truth.t >= 10.0
     # the automatic zero pose (standing still at the start) is the simulator's zero: no offset removed
@@ -108,3 +107,33 @@ def test_explicit_zero_pose_applies_at_once() -> None:
     later = [pipe2.update(rec.sample(i)) for i in range(k + 2, len(rec))]
     err = np.array([f.angle_deg for f in later]) - truth.angle_deg[k + 2 :]
     assert np.sqrt(np.mean(err**2)) < 2.0
+
+
+# Cases that failed on some seeds before the heading branch was scored over a window with the current
+# axis and decided, without a magnetometer, by the accelerometers' joint-centre fit (BENCHMARKS.md):
+# planar motion about a horizontal axis leaves the gyros unable to tell the branches apart.
+@pytest.mark.parametrize(
+    ("kw", "seeds", "tol_deg"),
+    [
+        (dict(exercise="squats"), range(6), 1.5),
+        (dict(exercise="squats", magnetometer=False), range(6), 1.5),
+        (dict(exercise="knee_extension", magnetometer=False), range(6), 1.5),
+        (dict(exercise="walking", magnetometer=False, soft_tissue=True, off_axis_deg=4.0), range(6), 3.0),
+    ],
+)
+def test_angle_after_convergence_over_seeds(kw: dict[str, object], seeds: range, tol_deg: float) -> None:
+    worst = 0.0
+    for seed in seeds:
+        truth, result = _run(seed, **kw)
+        late = truth.t >= 10.0
+        worst = max(worst, _rmse(result.angle_deg[late] - truth.angle_deg[late], remove_offset=True))
+    assert worst < tol_deg
+
+
+def test_flexion_sign_survives_a_slip_over_seeds() -> None:
+    """After a slip the re-found axes may come back with either sign; the angle must not be mirrored."""
+    for seed in range(4):
+        truth, result = _run(seed, exercise="walking", duration_s=60.0, slip_at_s=30.0)
+        after = truth.t >= 42.0
+        err = result.angle_deg[after] - truth.angle_deg[after]
+        assert _rmse(err, remove_offset=True) < 2.0, seed
