@@ -78,7 +78,8 @@ def _client(port: int) -> httpx.Client:
             pass
         assert time.monotonic() < deadline, "the server did not come up"
         time.sleep(0.2)
-    return httpx.Client(base_url=base, timeout=30, headers={"Authorization": f"Bearer {token}"})
+    # generous: the first session of a fresh host may compile the pipeline (numba) before it starts
+    return httpx.Client(base_url=base, timeout=120, headers={"Authorization": f"Bearer {token}"})
 
 
 def test_kill_9_during_a_live_session_loses_at_most_the_last_second(tmp_path: Path) -> None:
@@ -134,6 +135,11 @@ def _stored_samples(db_path: Path, sid: int) -> int:
         db.close()
 
 
+def _host_storage(c: httpx.Client, sid: int) -> dict[str, float]:
+    live = c.get(f"/api/sessions/{sid}").json()["live"] or {}
+    return dict(live.get("storage", {}))
+
+
 def test_samples_are_stored_while_the_server_process_is_stopped(tmp_path: Path) -> None:
     """The pipeline host stores its samples itself: a server process that gets no CPU (here: SIGSTOP,
     the extreme of a saturated event loop) does not hold storage up."""
@@ -155,6 +161,13 @@ def test_samples_are_stored_while_the_server_process_is_stopped(tmp_path: Path) 
                 time.sleep(0.1)
         finally:
             os.kill(proc.pid, signal.SIGCONT)
+        # The host's own account of it (status messages, shown in live info) counts committed samples only.
+        deadline = time.monotonic() + 60
+        while (storage := _host_storage(c, sid)).get("stored_samples", 0) < stored:
+            assert time.monotonic() < deadline, storage
+            time.sleep(0.2)
+        assert storage["stored_samples"] <= _stored_samples(db_path, sid)
+        assert storage["lag_s"] >= 0.0 and storage["lag_max_s"] > 0.0
         end = c.post(f"/api/sessions/{sid}/stop").json()
         assert end["status"] == "stopped"
         lines = c.get(f"/api/sessions/{sid}/export.csv").text.splitlines()
