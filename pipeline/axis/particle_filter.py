@@ -467,7 +467,9 @@ def axis_step(
         # the axes themselves without a magnetometer: with one segment still (a seated thigh) that
         # loop alone decides the still segment's axis, and it can settle on a wrong one
         moving = min(1.0, math.sqrt(sc[S_RATE1]) / 0.3, math.sqrt(sc[S_RATE2]) / 0.3)
-        best = max(best, thesis_loglik(p1, p2, d1, d2, moving * cfg[C_HYBRID_W] * inv_two_var, ll))
+        # divergence stays judged on Seel's residual: the thesis one also carries any momentary
+        # error of the relative heading, which is no slipped sensor
+        thesis_loglik(p1, p2, d1, d2, moving * cfg[C_HYBRID_W] * inv_two_var, ll)
     for i in range(n):
         logw[i] += ll[i]
     # planar-motion prior (see AxisParams.planar_dominance); only while the gyro actually moves
