@@ -53,6 +53,7 @@ REFERENCE_AQUA = {1: 1.94, 2: 1.32, 3: 1.57, 4: 1.39, 5: 1.62}
 REFERENCE_MEDIAN_VQF_HC = 1.23
 
 SETTLE_S = 10.0
+FIRST_S = 10.0  # the hidden test set holds 10 s recordings: the first 10 s are scored on their own
 
 
 def fmt(x: float, digits: int = 2, unit: str = "") -> str:
@@ -93,6 +94,7 @@ class TrialRow:
     seed: int
     rows: int
     whole: float
+    first: float
     settled: float
     settled_raw: float
     conv_only: float
@@ -123,11 +125,15 @@ def run_dfjimu(params: PipelineParams, seeds: Sequence[int], log: Callable[[str]
             result = process(rec, params, seed=seed)
             secs = time.perf_counter() - t0
             rep = validate(rec, ref, result, name=f"data_1D_0{k}", t_settle_s=SETTLE_S)
+            # the output is causal: its first 10 s are what a 10 s recording would give
+            first_ref = np.where(rep.truth.t < rep.truth.t[0] + FIRST_S, rep.truth.angle_deg, np.nan)
+            first_rmse = compare_angles(result.t, result.angle_deg, rep.truth.t, first_ref).rmse_deg
             row = TrialRow(
                 trial=k,
                 seed=seed,
                 rows=len(rec),
                 whole=rep.whole.rmse_deg,
+                first=first_rmse,
                 settled=rep.settled.rmse_deg,
                 settled_raw=rep.settled.rmse_no_offset_deg,
                 conv_only=rep.converged_only.rmse_deg,
@@ -145,7 +151,7 @@ def run_dfjimu(params: PipelineParams, seeds: Sequence[int], log: Callable[[str]
             rows.append(row)
             log(
                 f"dfjimu trial {k} seed {seed}: whole {row.whole:.2f}°, "
-                f"t≥10 s {row.settled:.2f}° ({secs:.1f} s)"
+                f"first 10 s {row.first:.2f}°, t≥10 s {row.settled:.2f}° ({secs:.1f} s)"
             )
     glitch_note = "; ".join(
         f"trial {r.trial}: rows {r.glitches}" for r in rows if r.glitches and r.seed == seeds[0]
@@ -159,18 +165,20 @@ def run_dfjimu(params: PipelineParams, seeds: Sequence[int], log: Callable[[str]
         "worse of the j1/j2 errors against the optical reference axis (thesis §3.2.1) stays below 5° / 2°",
         "to the end of the trial; `axis t≥10` is the median of that error after 10 s. `converged only`:",
         "whole trial with the output hidden where the pipeline does not flag convergence (share hidden).",
+        "`first 10 s`: the first 10 s with their own offset, start-up included (the output is causal, so",
+        "this is what a 10 s recording of the same motion would score).",
         "",
     ]
     first = [r for r in rows if r.seed == seeds[0]]
     head = (
-        "| trial | rows | **whole RMSE** | reference (VQF+HC) | reference (AQUA) | t ≥ 10 s | raw t ≥ 10 s "
-        "| converged only (hidden) | sign | lag | NaN | axis < 5° | axis < 2° | axis t≥10 |"
+        "| trial | rows | **whole RMSE** | reference (VQF+HC) | reference (AQUA) | first 10 s | t ≥ 10 s "
+        "| raw t ≥ 10 s | converged only (hidden) | sign | lag | NaN | axis < 5° | axis < 2° | axis t≥10 |"
     )
-    out += [head, "|" + "---|" * 14]
+    out += [head, "|" + "---|" * 15]
     for r in first:
         out.append(
             f"| data_1D_0{r.trial} | {r.rows} | **{fmt(r.whole)}** | {REFERENCE_VQF_HC[r.trial]:.2f} "
-            f"| {REFERENCE_AQUA[r.trial]:.2f} | {fmt(r.settled)} | {fmt(r.settled_raw)} "
+            f"| {REFERENCE_AQUA[r.trial]:.2f} | {fmt(r.first)} | {fmt(r.settled)} | {fmt(r.settled_raw)} "
             f"| {fmt(r.conv_only)} ({r.conv_hidden_pct:.0f}%) | {r.sign:+d} "
             f"| {r.lag:+d} | {r.nan_pct:.1f}% | {fmt_s(r.axis5)} | {fmt_s(r.axis2)} "
             f"| {fmt(r.axis_settled)}° |"
@@ -182,7 +190,8 @@ def run_dfjimu(params: PipelineParams, seeds: Sequence[int], log: Callable[[str]
 
     out.append(
         f"| **median** | | **{fmt(med([r.whole for r in first]))}** | {REFERENCE_MEDIAN_VQF_HC:.2f} "
-        f"| {np.median(list(REFERENCE_AQUA.values())):.2f} | {fmt(med([r.settled for r in first]))} "
+        f"| {np.median(list(REFERENCE_AQUA.values())):.2f} | {fmt(med([r.first for r in first]))} "
+        f"| {fmt(med([r.settled for r in first]))} "
         f"| {fmt(med([r.settled_raw for r in first]))} | {fmt(med([r.conv_only for r in first]))} "
         f"| | | | {fmt_s(med([r.axis5 for r in first]))} "
         f"| {fmt_s(med([r.axis2 for r in first]))} | {fmt(med([r.axis_settled for r in first]))}° |"
@@ -193,11 +202,18 @@ def run_dfjimu(params: PipelineParams, seeds: Sequence[int], log: Callable[[str]
         by_seed_late = [
             {"trial": f"data_1D_0{r.trial}", "seed": str(r.seed), "rmse_deg": r.settled} for r in rows
         ]
+        by_seed_first = [
+            {"trial": f"data_1D_0{r.trial}", "seed": str(r.seed), "rmse_deg": r.first} for r in rows
+        ]
         medians = [med([r.whole for r in rows if r.seed == s]) for s in seeds]
         out += [
             "Whole-trial RMSE by seed (deg):",
             "",
             rmse_table(by_seed, ["trial", "seed"]),
+            "",
+            "First 10 s RMSE by seed (deg):",
+            "",
+            rmse_table(by_seed_first, ["trial", "seed"]),
             "",
             "t ≥ 10 s RMSE by seed (deg):",
             "",
