@@ -7,8 +7,12 @@ Per sample, with Rₙ = q_earth_sensorₙ as matrices and the current axis estim
    way in the horizontal plane, so δ = heading(R1 j1) − heading(R2 j2) is low-passed on the *doubled*
    angle (sign-free, weighted by how horizontal the axis is); R2 is replaced by Rz(δ) R2.
 2. **Branch**: δ is known modulo π. The branch (δ or δ + π) is the one under which the relative angular
-   rate is parallel to the axis, ‖(R1 g1 − Rz(δ) R2 g2) × R1 j1‖ small, averaged over seconds, with
-   hysteresis. j2's sign s then follows from the 3-D agreement of R1 j1 and Rz(δ) R2 j2.
+   rate is parallel to the axis, ‖(R1 g1 − Rz(δ) R2 g2) × R1 j1‖ small, re-scored every 0.25 s of
+   motion over a 10 s window with the current axis and switched only on decisive evidence; with a
+   magnetometer δ ≈ 0 is the prior; without one, where the gyros cannot tell (planar motion about a
+   horizontal axis), the accelerometers' joint-centre fit decides (``pipeline.joint_center``), and an
+   impossible angle (> 170°) on an undecided branch switches it. j2's sign s then follows from the
+   3-D agreement of R1 j1 and Rz(δ) R2 j2.
 3. **Eq. 3.9**: α_m = signed angle between R1(j1 × c) and Rz(δ)R2(s j2 × c) about the joint axis;
    α = f·(α_m − α_m(zero pose)). The zero-pose term is re-evaluated with the current axis, so a
    refined axis never leaves a stale bias. f = ±1 makes flexion positive (the knee flexes much
