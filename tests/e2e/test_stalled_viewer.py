@@ -280,7 +280,8 @@ def test_a_viewer_that_stays_behind_is_closed_with_4408_and_can_reconnect(tmp_pa
     4408 behind its buffered data; the reading viewer of the same session stays connected throughout,
     and a new connection of the closed viewer streams live frames again."""
     with run_server(tmp_path, worker_processes=1, viewer_stall_close_s=STALL_CLOSE_S) as srv:
-        with srv.client() as c:
+        # generous: a fresh host compiles the pipeline first when its numba cache is stale
+        with httpx.Client(base_url=srv.base, headers=srv.headers, timeout=120) as c:
             sid = c.post("/api/sessions?start=true", json={"exercise": "squats"}).json()["id"]
         url = srv.ws(f"/ws/sessions/{sid}")
 
