@@ -17,10 +17,9 @@ results out, one list of messages per tick:
 
 Raw samples do not go to the server: the host stores them itself (``app.services.storage``), in ≤ 1 s
 chunks: every ``STORE_PERIOD_S`` it closes every session's open chunk and writes them all in one
-transaction, before it hands over the tick's results. ``storage``
-in the status message: ``stored_samples``, ``lag_s`` (now minus the arrival of the newest stored
-sample: what a crash now would lose) and ``lag_max_s`` (the largest lag just before a write, since the
-session started).
+transaction, before it hands over the tick's results. ``storage`` in the status message:
+``stored_samples``, ``lag_s`` (now minus the arrival of the newest stored sample: what a crash now
+would lose) and ``lag_max_s`` (the largest lag just before a write, since the session started).
 
 A failing session (its source or pipeline raises) ends as "failed" with the reason; the others go on.
 """
