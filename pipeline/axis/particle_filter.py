@@ -74,8 +74,7 @@ C_GN_CHECK_GAIN = 32
 C_GN_CHECK_MIN_DEG = 33
 C_GN_PLANAR = 34
 C_HYBRID_W = 35
-C_HYBRID_SETTLED = 36
-N_CFG = 37
+N_CFG = 36
 
 # --- indices into the float64 scalar state array ---
 S_T_MOTION = 0  # s of informative motion since (re)initialisation
@@ -161,9 +160,6 @@ class AxisParams:
     # on the real hinge, and soft-tissue walks no longer settle on a wrong member of Seel's family);
     # at full weight a wrong early heading branch drags the axis along with it
     hybrid_thesis_weight: float = 0.1
-    # share of that weight kept once the axis has converged: the term speeds up the search; after it,
-    # Seel's heading-free term alone is less biased by 6D heading error (dfjimu trial 5 t>=10 s 1.48 -> 1.42)
-    hybrid_settled_share: float = 0.3
     # planar motion (squats): when a gyro turns about one direction only (dominance of its second
     # moment above this), Seel's constraint has a family of solutions; that direction is then the
     # axis itself, so it becomes a weak prior, ramping in from this dominance to 1
@@ -220,7 +216,6 @@ class AxisParams:
         c[C_GN_CHECK_MIN_DEG] = math.radians(self.refine_check_min_deg)
         c[C_GN_PLANAR] = self.refine_planar_dominance
         c[C_HYBRID_W] = self.hybrid_thesis_weight
-        c[C_HYBRID_SETTLED] = self.hybrid_settled_share
         return c
 
 
@@ -474,8 +469,7 @@ def axis_step(
         moving = min(1.0, math.sqrt(sc[S_RATE1]) / 0.3, math.sqrt(sc[S_RATE2]) / 0.3)
         # divergence stays judged on Seel's residual: the thesis one also carries any momentary
         # error of the relative heading, which is no slipped sensor
-        settled = cfg[C_HYBRID_SETTLED] if sc[S_CONVERGED] != 0.0 else 1.0
-        thesis_loglik(p1, p2, d1, d2, settled * moving * cfg[C_HYBRID_W] * inv_two_var, ll)
+        thesis_loglik(p1, p2, d1, d2, moving * cfg[C_HYBRID_W] * inv_two_var, ll)
     for i in range(n):
         logw[i] += ll[i]
     # planar-motion prior (see AxisParams.planar_dominance); only while the gyro actually moves
