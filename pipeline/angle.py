@@ -130,6 +130,9 @@ EV_SPACING_S = 0.02
 EV_EVERY_S = 0.25  # motion time between re-scorings
 EV_MIN_ROWS = 25
 
+# the axis is "roughly known" (branch evidence trusted) once its cloud is within this many
+# convergence spreads
+AXIS_OK_FACTOR = 3.0
 FLEX_RELOCK_COS = math.cos(math.radians(20.0))  # the locked f belongs to the axis lines it was decided on
 
 # quaternion rows in the (6, 4) array `zq`
@@ -760,7 +763,7 @@ def angle_step(
     st[A_BIAS] = -math.degrees(f * alpha_0)
     # an impossible knee angle under an undecided branch: the other branch it is (see max_plausible_deg)
     cur = int(st[A_BRANCH])
-    roughly = spread_rad < 3.0 * cfg[K_CONV_HINT]  # the axis is roughly known (cf. kernel.AXIS_OK_FACTOR)
+    roughly = spread_rad < AXIS_OK_FACTOR * cfg[K_CONV_HINT]
     if roughly and abs(st[A_ALPHA]) > cfg[K_MAX_PLAUSIBLE] and not _decisive(cfg, st, cur, False):
         st[A_IMPLAUSIBLE_T] += dt
         if st[A_IMPLAUSIBLE_T] >= cfg[K_IMPLAUSIBLE_HOLD]:

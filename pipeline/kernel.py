@@ -20,6 +20,7 @@ from pipeline.angle import (
     A_PREV_T,
     A_SIGN,
     A_T,
+    AXIS_OK_FACTOR,
     EV_BRANCH,
     EV_ZERO_POSE,
     K_CONV_HINT,
@@ -63,8 +64,6 @@ O_DELTA = 16
 N_OUT = 17
 
 EV_REP = 64
-# the branch evidence is trusted once the axis cloud is within this many convergence spreads
-AXIS_OK_FACTOR = 3.0
 
 
 @nb.njit(cache=True)
