@@ -40,7 +40,7 @@ FloatArray = NDArray[np.float64]
 # --- configuration indices ---
 K_HEADING_TAU = 0
 K_HEADING_TAU_MIN = 1
-K_BRANCH_TAU = 2
+K_BRANCH_SEP = 2
 K_BRANCH_RATIO = 3
 K_FUSION_TAU = 4
 K_STILL_GYR = 5
@@ -52,12 +52,11 @@ K_FLEX_LOCK = 10
 K_MAX_DT = 11
 K_FUSION_TAU_UNCONV = 12
 K_CONV_HINT = 13  # rad, the axis filter's convergence spread
-K_BRANCH_SEP = 14
-K_MAX_PLAUSIBLE = 15
-K_IMPLAUSIBLE_HOLD = 16
-K_JOINT_RATIO = 17
-K_JOINT_SEP = 18
-N_KCFG = 19
+K_MAX_PLAUSIBLE = 14
+K_IMPLAUSIBLE_HOLD = 15
+K_JOINT_RATIO = 16
+K_JOINT_SEP = 17
+N_KCFG = 18
 
 # --- state indices ---
 A_T = 0  # s since the first sample
@@ -153,7 +152,6 @@ class AngleParams:
 
     heading_tau_s: float = 2.0
     heading_tau_min_s: float = 0.3  # fast start: τ grows from this to heading_tau_s
-    branch_tau_s: float = 3.0
     branch_switch_ratio: float = 0.6  # switch when the other branch's residual is below this share ...
     # ... and below the current one by this share of the mean squared rate (sin² of ~6° between the
     # relative rate and the axis): in planar motion about a horizontal axis both branches fit alike
@@ -185,7 +183,6 @@ class AngleParams:
         c = np.zeros(N_KCFG)
         c[K_HEADING_TAU] = self.heading_tau_s
         c[K_HEADING_TAU_MIN] = self.heading_tau_min_s
-        c[K_BRANCH_TAU] = self.branch_tau_s
         c[K_BRANCH_RATIO] = self.branch_switch_ratio
         c[K_BRANCH_SEP] = self.branch_min_separation
         c[K_FUSION_TAU] = self.fusion_tau_s
