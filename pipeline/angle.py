@@ -453,6 +453,22 @@ def track_zero_pose(
 
 
 @nb.njit(cache=True)
+def _store_axes(st: FloatArray, base: int, j1: FloatArray, j2s: FloatArray) -> None:
+    """st[base : base + 6] := j1, s·j2 (the layout of A_LOCK_J1, A_PRE_J1 and the A_SNAP slots)."""
+    for k in range(3):
+        st[base + k] = j1[k]
+        st[base + 3 + k] = j2s[k]
+
+
+@nb.njit(cache=True)
+def _axes_agreement(st: FloatArray, base: int, j1: FloatArray, j2s: FloatArray) -> tuple[float, float]:
+    """Cosines between (j1, s·j2) and the pair stored at st[base : base + 6] (0 for a zero pair)."""
+    c1 = j1[0] * st[base] + j1[1] * st[base + 1] + j1[2] * st[base + 2]
+    c2 = j2s[0] * st[base + 3] + j2s[1] * st[base + 4] + j2s[2] * st[base + 5]
+    return c1, c2
+
+
+@nb.njit(cache=True)
 def _restart_flexion_sign(st: FloatArray) -> None:
     """The angle's geometry changed (branch or j2 sign): decide f again from new excursions.
 
@@ -654,15 +670,12 @@ def angle_step(
     if st[A_FLEX_LOCKED] != 0.0 and st[A_FLEX_FROZEN] == 0.0:
         # f was decided for the axis lines of that time: follow a sign flip of both, decide again
         # when the estimate has moved to other lines (the cloud left a wrong mode it had settled in)
-        c1 = j1[0] * st[A_LOCK_J1] + j1[1] * st[A_LOCK_J1 + 1] + j1[2] * st[A_LOCK_J1 + 2]
-        c2 = j2s[0] * st[A_LOCK_J2] + j2s[1] * st[A_LOCK_J2 + 1] + j2s[2] * st[A_LOCK_J2 + 2]
+        c1, c2 = _axes_agreement(st, A_LOCK_J1, j1, j2s)
         if abs(c1) < FLEX_RELOCK_COS or abs(c2) < FLEX_RELOCK_COS:
             _restart_flexion_sign(st)
         elif c1 < 0.0 and c2 < 0.0:
             st[A_FLEX] = -st[A_FLEX]
-            for k in range(3):
-                st[A_LOCK_J1 + k] = j1[k]
-                st[A_LOCK_J2 + k] = j2s[k]
+            _store_axes(st, A_LOCK_J1, j1, j2s)
             events |= EV_BRANCH
     if spread_rad < 8.0 * cfg[K_CONV_HINT] and st[A_FLEX_FROZEN] == 0.0:
         st[A_FLEX_POS] = max(st[A_FLEX_POS], meas)
@@ -687,23 +700,20 @@ def angle_step(
             if big_l > cfg[K_FLEX_LOCK] and small_l < 0.5 * big_l:
                 st[A_FLEX_LOCKED] = 1.0
                 f = 1.0 if st[A_LOCK_POS] >= st[A_LOCK_NEG] else -1.0
-                for k in range(3):
-                    st[A_LOCK_J1 + k] = j1[k]
-                    st[A_LOCK_J2 + k] = j2s[k]
+                _store_axes(st, A_LOCK_J1, j1, j2s)
             if f != st[A_FLEX]:
                 st[A_FLEX] = f
                 events |= EV_BRANCH
     f = st[A_FLEX]
     if st[A_ANCHOR_PENDING] != 0.0 and converged and spread_rad < 0.4 * cfg[K_CONV_HINT]:
         # the axis re-converged after a re-initialisation (sensor slipped): the zero pose was taken
-        # with the old mounting. Continue from the gyro-integrated angle for now, then (below) shift
-        # the zero so the extended-knee minimum matches the one before the slip.
+        # with the old mounting. Continue from the held angle for now, then (below) shift the zero
+        # so the extended-knee minimum matches the one before the slip.
         st[A_ANCHOR_PENDING] = 0.0
         # usually one sensor slipped and the other kept its axis: that one's axis (back within 10°
         # of its pre-slip line) tells whether the re-found pair has the opposite sign, which would
         # mirror the angle; if both are back with opposite signs, nothing is known and f stays
-        c1 = j1[0] * st[A_PRE_J1] + j1[1] * st[A_PRE_J1 + 1] + j1[2] * st[A_PRE_J1 + 2]
-        c2 = j2s[0] * st[A_PRE_J2] + j2s[1] * st[A_PRE_J2 + 1] + j2s[2] * st[A_PRE_J2 + 2]
+        c1, c2 = _axes_agreement(st, A_PRE_J1, j1, j2s)
         # a zero snapshot (no converged axis then) gives c = 0: no evidence
         same1 = abs(c1) > SAME_AXIS_COS
         same2 = abs(c2) > SAME_AXIS_COS
@@ -712,9 +722,7 @@ def angle_step(
             st[A_FLEX] = f
         # start from the held angle; the window below then matches the extended-knee minimum
         st[A_ANCHOR] = _wrap(st[A_ALPHA] - f * meas)
-        for k in range(3):  # the new mounting's axis lines carry the locked f from here on
-            st[A_LOCK_J1 + k] = j1[k]
-            st[A_LOCK_J2 + k] = j2s[k]
+        _store_axes(st, A_LOCK_J1, j1, j2s)  # the new mounting's axis lines carry f from here on
         st[A_WIN_LEFT] = 4.0
         st[A_WIN_MIN] = math.inf
     target = f * meas + st[A_ANCHOR]
@@ -750,10 +758,10 @@ def angle_step(
         pos = (int(st[A_RING_POS]) + 1) % N_RING
         st[A_RING_POS] = pos
         st[A_RING + pos] = math.inf
-        good = converged and st[A_ANCHOR_PENDING] == 0.0
-        for k in range(3):
-            st[A_SNAP + 6 * pos + k] = j1[k] if good else 0.0
-            st[A_SNAP + 6 * pos + 3 + k] = j2s[k] if good else 0.0
+        if converged and st[A_ANCHOR_PENDING] == 0.0:
+            _store_axes(st, A_SNAP + 6 * pos, j1, j2s)
+        else:
+            st[A_SNAP + 6 * pos : A_SNAP + 6 * pos + 6] = 0.0
     if converged and st[A_ANCHOR_PENDING] == 0.0 and st[A_WIN_LEFT] <= 0.0:
         slot = A_RING + int(st[A_RING_POS])
         st[slot] = min(st[slot], st[A_ALPHA])

@@ -395,6 +395,7 @@ def _escape_check(
     b2 = np.empty(3)
     c1 = np.empty(3)
     c2 = np.empty(3)
+    pair = np.empty((2, 3))
     for start in range(2):
         if start == 0:
             if not (dominant_direction(m1, dir1) > 0.0 and dominant_direction(m2, dir2) > 0.0):
@@ -402,10 +403,9 @@ def _escape_check(
             c1[:] = dir1
             c2[:] = dir2
         else:
-            for c in (c1, c2):
-                x, y, z = rng.standard_normal(), rng.standard_normal(), rng.standard_normal()
-                r = math.sqrt(x * x + y * y + z * z) + 1e-300
-                c[0], c[1], c[2] = x / r, y / r, z / r
+            draw_uniform(pair, rng)
+            c1[:] = pair[0]
+            c2[:] = pair[1]
         cost = refine_seel(buf, n, c1, c2, iters)
         far = max(_axis_gap(c1, est[0]), _axis_gap(c2, est[1])) > cfg[C_GN_CHECK_MIN_DEG]
         if far and cost < best:
