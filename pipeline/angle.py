@@ -56,7 +56,10 @@ K_MAX_PLAUSIBLE = 14
 K_IMPLAUSIBLE_HOLD = 15
 K_JOINT_RATIO = 16
 K_JOINT_SEP = 17
-N_KCFG = 18
+K_JOINT_TAU = 18
+K_JOINT_T = 19
+K_JOINT_WEAK = 20
+N_KCFG = 21
 
 # --- state indices ---
 A_T = 0  # s since the first sample
@@ -112,11 +115,13 @@ A_PRE_J2 = A_PRE_J1 + 3
 A_SNAP = A_PRE_J2 + 3  # N_RING × 6 slots: j1, s·j2 at the start of each 1 s block (converged)
 A_FLEX_FROZEN = A_SNAP + 6 * N_RING  # 1 from a re-initialisation to the next zero pose: f is kept
 A_PG = A_FLEX_FROZEN + 1  # 6 slots: previous g1, g2 (rad/s)
-A_GD = A_PG + 6  # 6 slots: low-passed ġ1, ġ2 (rad/s², τ = GD_TAU_S)
+A_GD = A_PG + 6  # 6 slots: ġ1, ġ2 (rad/s², backward differences; low-passed with the joint rows)
 A_EA0 = A_GD + 6  # joint-centre residuals of the two branches (m²/s⁴), see pipeline.joint_center
 A_EA1 = A_EA0 + 1
-N_ASTATE = A_EA1 + 1
-GD_TAU_S = 0.02
+A_EA_T = A_EA1 + 1  # t statistic of their difference (> 0 favours branch 0)
+A_JF_ON = A_EA_T + 1  # 1 once the joint-row low-pass below holds a value
+A_JF = A_JF_ON + 1  # 2 × N_JCOL slots: the two stages of the joint-row low-pass
+N_ASTATE = A_JF + 2 * N_JCOL
 EV_JOINT = 10  # first joint-evidence column of the window rows
 SAME_AXIS_COS = math.cos(math.radians(10.0))  # an axis that did not slip is back within this
 
@@ -176,7 +181,16 @@ class AngleParams:
     # joint-centre fit decides (pipeline.joint_center): the other branch's mean squared residual
     # must be below this share of the current one's and lower by at least this much (m²/s⁴)
     joint_switch_ratio: float = 0.5
-    joint_min_separation_m2_s4: float = 0.02
+    joint_min_separation_m2_s4: float = 0.01
+    # ... or, when the two residuals share a large soft-tissue part, the other branch is lower by at
+    # least this share with a t statistic (over blocks of the window) above joint_t_min. The same
+    # share vetoes a gyro-evidence switch the accelerometers contradict.
+    joint_weak_ratio: float = 0.85
+    joint_t_min: float = 4.0
+    # every joint-evidence column is low-passed alike (two first-order stages, ≈2 Hz): the equation
+    # is linear in the columns, so it still holds, while skin vibration, impacts and the noise of the
+    # differentiated rate go (the knee's own acceleration is slower)
+    joint_lowpass_tau_s: float = 0.05
     implausible_hold_s: float = 0.5
 
     def to_array(self) -> FloatArray:
@@ -197,6 +211,9 @@ class AngleParams:
         c[K_IMPLAUSIBLE_HOLD] = self.implausible_hold_s
         c[K_JOINT_RATIO] = self.joint_switch_ratio
         c[K_JOINT_SEP] = self.joint_min_separation_m2_s4
+        c[K_JOINT_TAU] = self.joint_lowpass_tau_s
+        c[K_JOINT_T] = self.joint_t_min
+        c[K_JOINT_WEAK] = self.joint_weak_ratio
         c[K_FUSION_TAU_UNCONV] = self.fusion_tau_unconverged_s
         c[K_CONV_HINT] = math.radians(5.0)
         return c
@@ -393,6 +410,7 @@ def note_gap(st: FloatArray) -> None:
     st[A_EV_POS] = 0.0
     st[A_T_CONV] = 0.0
     st[A_ALPHA_INIT] = 0.0
+    st[A_JF_ON] = 0.0
 
 
 @nb.njit(cache=True)
@@ -534,11 +552,24 @@ def _decisive(cfg: FloatArray, st: FloatArray, better: int, strict: bool) -> boo
 
 
 @nb.njit(cache=True)
+def _joint_favours(cfg: FloatArray, st: FloatArray, better: int) -> bool:
+    """Do the accelerometers lean towards ``better`` (residual below the weak share of the other's)?"""
+    return bool(st[A_EA0 + better] < cfg[K_JOINT_WEAK] * st[A_EA0 + 1 - better])
+
+
+@nb.njit(cache=True)
 def _joint_decisive(cfg: FloatArray, st: FloatArray, better: int) -> bool:
-    """Do the accelerometers (joint-centre fit, pipeline.joint_center) clearly favour ``better``?"""
+    """Do the accelerometers (joint-centre fit, pipeline.joint_center) clearly favour ``better``?
+
+    Either by a large ratio, or by a smaller one held consistently over the window (t statistic):
+    soft tissue adds the same large residual to both branches and hides the ratio.
+    """
     e_b = st[A_EA0 + better]
     e_o = st[A_EA0 + 1 - better]
-    return bool(e_b < cfg[K_JOINT_RATIO] * e_o and e_o - e_b > cfg[K_JOINT_SEP])
+    t = st[A_EA_T] if better == 0 else -st[A_EA_T]
+    if e_o - e_b <= cfg[K_JOINT_SEP]:
+        return False
+    return bool(e_b < cfg[K_JOINT_RATIO] * e_o or (t > cfg[K_JOINT_T] and e_b < cfg[K_JOINT_WEAK] * e_o))
 
 
 @nb.njit(cache=True)
@@ -573,15 +604,25 @@ def heading_and_branch(
         principal = 0.5 * math.atan2(st[A_HC_S], st[A_HC_C])
         step = (principal - st[A_DELTA] + 0.5 * math.pi) % math.pi - 0.5 * math.pi
         st[A_DELTA] += step
-    # rate derivatives for the joint-centre evidence (low-passed backward differences)
+    # rate derivatives for the joint-centre evidence (backward differences, low-passed below)
     if dt > 0.0:
-        a_gd = min(1.0, dt / GD_TAU_S)
         for k in range(3):
-            st[A_GD + k] += a_gd * ((g1[k] - st[A_PG + k]) / dt - st[A_GD + k])
-            st[A_GD + 3 + k] += a_gd * ((g2[k] - st[A_PG + 3 + k]) / dt - st[A_GD + 3 + k])
+            st[A_GD + k] = (g1[k] - st[A_PG + k]) / dt
+            st[A_GD + 3 + k] = (g2[k] - st[A_PG + 3 + k]) / dt
     for k in range(3):
         st[A_PG + k] = g1[k]
         st[A_PG + 3 + k] = g2[k]
+    jrow = np.empty(N_JCOL)
+    joint_row(r1, r2, a1, a2, g1, g2, st[A_GD : A_GD + 3], st[A_GD + 3 : A_GD + 6], jrow)
+    if st[A_JF_ON] == 0.0:
+        st[A_JF_ON] = 1.0
+        for k in range(N_JCOL):
+            st[A_JF + k] = st[A_JF + N_JCOL + k] = jrow[k]
+    else:
+        a_jf = min(1.0, dt / max(cfg[K_JOINT_TAU], 1e-9))
+        for k in range(N_JCOL):
+            st[A_JF + k] += a_jf * (jrow[k] - st[A_JF + k])
+            st[A_JF + N_JCOL + k] += a_jf * (st[A_JF + k] - st[A_JF + N_JCOL + k])
     events = 0
     if moving:
         st[A_EV_MT] += dt
@@ -595,22 +636,23 @@ def heading_and_branch(
                 ev[pos, 3 + k] = u2[k]
             for k in range(4):
                 ev[pos, 6 + k] = q1[k]
-            joint_row(
-                r1, r2, a1, a2, g1, g2, st[A_GD : A_GD + 3], st[A_GD + 3 : A_GD + 6], ev[pos, EV_JOINT:]
-            )
+            for k in range(N_JCOL):
+                ev[pos, EV_JOINT + k] = st[A_JF + N_JCOL + k]
             st[A_EV_POS] = (pos + 1) % N_EV
             st[A_EV_N] = min(st[A_EV_N] + 1.0, N_EV)
         if st[A_EV_MT] - st[A_EV_EVAL] >= EV_EVERY_S and st[A_EV_N] >= EV_MIN_ROWS:
             st[A_EV_EVAL] = st[A_EV_MT]
             score_branches(st, ev, j1, st[A_DELTA], work)
-            score_joint_branches(ev[:, EV_JOINT:], int(st[A_EV_N]), st[A_DELTA], st[A_EA0 : A_EA0 + 2])
+            score_joint_branches(ev[:, EV_JOINT:], int(st[A_EV_N]), st[A_DELTA], st[A_EA0 : A_EA0 + 3])
             cur = int(st[A_BRANCH])
             other = 1 - cur
             # the scores are only as good as the axis they use: the gyro evidence decides only on a
             # roughly known axis (``axis_ok``) without a magnetometer, a converged one to overrule
             # the magnetometer's prior
             trusted = converged if mag_recent else axis_ok
-            if trusted and _decisive(cfg, st, other, mag_recent):
+            # the accelerometers veto a switch they clearly contradict: in near-planar motion the
+            # gyro residuals differ by axis error and soft tissue only, the knee's acceleration does not
+            if trusted and _decisive(cfg, st, other, mag_recent) and not _joint_favours(cfg, st, cur):
                 st[A_BRANCH] = float(other)
                 _restart_flexion_sign(st)
                 events |= EV_BRANCH

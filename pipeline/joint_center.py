@@ -18,6 +18,12 @@ linear in (o1, o2). The least-squares residual of each branch over the evidence 
 the wrong branch flips the horizontal part of the knee's acceleration and leaves a residual of the
 order of that acceleration. A small ridge keeps the solution finite (any point on the axis is a
 joint centre of a hinge).
+
+The caller low-passes every column alike (pipeline.angle, ≈2 Hz): the equation is linear in the
+columns with constant (o1, o2), so it still holds, while skin vibration and the noise of the
+differentiated rate drop out. Soft tissue at the movement's own frequencies stays and adds about the
+same residual to both branches; besides the two mean residuals the score therefore reports a t
+statistic of their per-row difference over N_BLOCKS blocks of the window.
 """
 
 from __future__ import annotations
@@ -38,6 +44,7 @@ J_G2 = 15  # 15:24 R2 Γ2
 N_JCOL = 24
 
 RIDGE = 1e-3  # share of the mean diagonal of the normal matrix
+N_BLOCKS = 8  # blocks of the window for the t statistic of the branch difference
 
 
 @nb.njit(cache=True)
@@ -76,37 +83,41 @@ def joint_row(
 
 
 @nb.njit(cache=True)
+def _branch_row(row: FloatArray, c: float, s: float, d: FloatArray, jac: FloatArray) -> None:
+    """d (3,) := R1 a1 − Rz R2 a2 and jac (3, 6) := [R1Γ1, −Rz R2Γ2] of one row; Rz has cos c, sin s."""
+    d[0] = row[J_A1] - (c * row[J_A2] - s * row[J_A2 + 1])
+    d[1] = row[J_A1 + 1] - (s * row[J_A2] + c * row[J_A2 + 1])
+    d[2] = row[J_A1 + 2] - row[J_A2 + 2]
+    for j in range(3):
+        jac[0, j] = row[J_G1 + j]
+        jac[1, j] = row[J_G1 + 3 + j]
+        jac[2, j] = row[J_G1 + 6 + j]
+        jac[0, 3 + j] = -(c * row[J_G2 + j] - s * row[J_G2 + 3 + j])
+        jac[1, 3 + j] = -(s * row[J_G2 + j] + c * row[J_G2 + 3 + j])
+        jac[2, 3 + j] = -row[J_G2 + 6 + j]
+
+
+@nb.njit(cache=True)
 def score_joint_branches(rows: FloatArray, n: int, delta: float, out: FloatArray) -> None:
-    """out[b] := mean squared residual (m²/s⁴) of the joint-centre fit of branch b = 0, 1 over the
-    first ``n`` rows (n, N_JCOL); δ in rad."""
+    """Joint-centre fit of branch b = 0, 1 over the first ``n`` rows (n, N_JCOL); δ in rad.
+
+    out (3,): out[b] := mean squared residual (m²/s⁴) of branch b; out[2] := t statistic of the mean
+    per-row difference (residual of branch 1 − residual of branch 0) over N_BLOCKS consecutive blocks
+    of rows (> 0 favours branch 0). Both residuals share the soft-tissue and model-error part, which
+    can dwarf what tells them apart; the t statistic asks whether the difference is consistent over
+    the window rather than how large it is against that shared part.
+    """
     jtj = np.empty((6, 6))
     jtd = np.empty(6)
     jac = np.empty((3, 6))
     d = np.empty(3)
+    o = np.empty((2, 6))
     for b in range(2):
         c, s = math.cos(delta + b * math.pi), math.sin(delta + b * math.pi)
         jtj[:, :] = 0.0
         jtd[:] = 0.0
-        dd = 0.0
         for k in range(n):
-            row = rows[k]
-            # Rz applied to sensor 2's earth-frame quantities
-            a2x = c * row[J_A2] - s * row[J_A2 + 1]
-            a2y = s * row[J_A2] + c * row[J_A2 + 1]
-            d[0] = row[J_A1] - a2x
-            d[1] = row[J_A1 + 1] - a2y
-            d[2] = row[J_A1 + 2] - row[J_A2 + 2]
-            for j in range(3):
-                g2x = c * row[J_G2 + j] - s * row[J_G2 + 3 + j]
-                g2y = s * row[J_G2 + j] + c * row[J_G2 + 3 + j]
-                jac[0, j] = row[J_G1 + j]
-                jac[1, j] = row[J_G1 + 3 + j]
-                jac[2, j] = row[J_G1 + 6 + j]
-                jac[0, 3 + j] = -g2x
-                jac[1, 3 + j] = -g2y
-                jac[2, 3 + j] = -row[J_G2 + 6 + j]
-            for i in range(3):
-                dd += d[i] * d[i]
+            _branch_row(rows[k], c, s, d, jac)
             for p in range(6):
                 jtd[p] += jac[0, p] * d[0] + jac[1, p] * d[1] + jac[2, p] * d[2]
                 for q in range(p, 6):
@@ -117,12 +128,31 @@ def score_joint_branches(rows: FloatArray, n: int, delta: float, out: FloatArray
         lam = RIDGE * (np.trace(jtj) / 6.0 + 1e-12)
         for p in range(6):
             jtj[p, p] += lam
-        o = np.linalg.solve(jtj, jtd)
-        # residual of the regularised least squares: ‖d‖² − 2 oᵀJᵀd + oᵀJᵀJ o (J without the ridge)
-        explained = 0.0
-        for p in range(6):
-            explained += o[p] * jtd[p]
-        for p in range(6):
-            explained += lam * o[p] * o[p]
-        # ‖d − J o‖² = dd − 2 oᵀJᵀd + oᵀJᵀJ o, and (JᵀJ + λ) o = Jᵀd ⇒ oᵀJᵀJ o = oᵀJᵀd − λ‖o‖²
-        out[b] = max(dd - explained, 0.0) / max(n, 1)
+        o[b] = np.linalg.solve(jtj, jtd)
+    # per-row residuals of both fits, and block means of their difference
+    blocks = np.zeros(N_BLOCKS)
+    tot = np.zeros(2)
+    per_block = max(n // N_BLOCKS, 1)
+    for k in range(n):
+        for b in range(2):
+            c, s = math.cos(delta + b * math.pi), math.sin(delta + b * math.pi)
+            _branch_row(rows[k], c, s, d, jac)
+            e = 0.0
+            for i in range(3):
+                r = d[i]
+                for p in range(6):
+                    r -= jac[i, p] * o[b, p]
+                e += r * r
+            tot[b] += e
+            blocks[min(k // per_block, N_BLOCKS - 1)] += e if b == 1 else -e
+    out[0] = tot[0] / max(n, 1)
+    out[1] = tot[1] / max(n, 1)
+    out[2] = 0.0
+    if n >= N_BLOCKS * 2:
+        mean = 0.0
+        for i in range(N_BLOCKS):
+            mean += blocks[i] / N_BLOCKS
+        var = 0.0
+        for i in range(N_BLOCKS):
+            var += (blocks[i] - mean) ** 2 / (N_BLOCKS - 1)
+        out[2] = mean / math.sqrt(var / N_BLOCKS + 1e-300)

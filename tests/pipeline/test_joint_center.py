@@ -7,23 +7,38 @@ import numpy as np
 import pytest
 
 from pipeline import quaternion as quat
+from pipeline.angle import AngleParams
 from pipeline.joint_center import N_JCOL, joint_row, score_joint_branches
 from pipeline.simulate import SimParams, simulate
 
 
-def _rows(exercise: str, seed: int = 0) -> np.ndarray:
-    sim = simulate(SimParams(exercise=exercise, magnetometer=False), np.random.default_rng(seed))
+def _lowpass(x: np.ndarray, t: np.ndarray, tau: float) -> np.ndarray:
+    """Two first-order stages along axis 0, as pipeline.angle filters the joint rows online."""
+    out = np.empty_like(x)
+    s1 = x[0].copy()
+    s2 = x[0].copy()
+    for k in range(x.shape[0]):
+        a = min(1.0, (t[k] - t[k - 1]) / tau) if k else 1.0
+        s1 += a * (x[k] - s1)
+        s2 += a * (s1 - s2)
+        out[k] = s2
+    return out
+
+
+def _rows(exercise: str, seed: int = 0, lowpass_tau: float = 0.0, **kw: object) -> np.ndarray:
+    sim = simulate(SimParams(exercise=exercise, magnetometer=False, **kw), np.random.default_rng(seed))
     rec, truth = sim.recording, sim.truth
     r1 = quat.to_matrix(truth.q1)
     r2 = quat.to_matrix(truth.q2)
     dt = np.diff(rec.t)[:, None]
     gd1 = np.vstack((np.zeros((1, 3)), np.diff(rec.gyr1, axis=0) / dt))
     gd2 = np.vstack((np.zeros((1, 3)), np.diff(rec.gyr2, axis=0) / dt))
-    idx = np.flatnonzero(truth.moving)[::2][:512]
-    rows = np.empty((idx.shape[0], N_JCOL))
-    for n, k in enumerate(idx):
-        joint_row(r1[k], r2[k], rec.acc1[k], rec.acc2[k], rec.gyr1[k], rec.gyr2[k], gd1[k], gd2[k], rows[n])
-    return rows
+    rows = np.empty((len(rec), N_JCOL))
+    for k in range(len(rec)):
+        joint_row(r1[k], r2[k], rec.acc1[k], rec.acc2[k], rec.gyr1[k], rec.gyr2[k], gd1[k], gd2[k], rows[k])
+    if lowpass_tau > 0.0:
+        rows = _lowpass(rows, rec.t, lowpass_tau)
+    return rows[np.flatnonzero(truth.moving)[::2][:512]]
 
 
 # measured right/wrong ratios (seed 0): squats 0.24, walking 0.08, seated extensions 0.6 (the knee
@@ -33,17 +48,47 @@ def test_true_heading_fits_the_knee_acceleration_and_the_flipped_one_does_not(
     exercise: str, ratio: float
 ) -> None:
     rows = _rows(exercise)
-    out = np.empty(2)
+    out = np.empty(3)
     # the truth's earth frames share their heading: δ = 0 is the right branch, δ = π the wrong one
     score_joint_branches(rows, rows.shape[0], 0.0, out)
-    right, wrong = out
+    right, wrong, t_stat = out
     assert right < ratio * wrong
+    assert t_stat > 0.0
 
 
 def test_scores_swap_with_the_branch() -> None:
     rows = _rows("squats")
-    a = np.empty(2)
-    b = np.empty(2)
+    a = np.empty(3)
+    b = np.empty(3)
     score_joint_branches(rows, rows.shape[0], 0.0, a)
     score_joint_branches(rows, rows.shape[0], np.pi, b)
-    np.testing.assert_allclose(a, b[::-1], rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(a[:2], b[1::-1], rtol=1e-6, atol=1e-9)
+    assert a[2] == pytest.approx(-b[2], rel=1e-6)
+
+
+def test_lowpass_separates_the_branches_under_soft_tissue() -> None:
+    """Squats with soft tissue: unfiltered, both branches carry the same large residual (right/wrong
+    0.91-1.02 over seeds 0-5, measured). Low-passed alike, as the pipeline does, the right branch is
+    clearly lower (measured 0.55-0.75) and the per-block difference favours it (t 1.9-6.1 on this
+    first window; the pipeline decides on t > joint_t_min over later windows too)."""
+    params = AngleParams()
+    for seed in range(6):
+        kw = dict(soft_tissue=True, off_axis_deg=4.0)
+        raw = _rows("squats", seed, 0.0, **kw)
+        low = _rows("squats", seed, params.joint_lowpass_tau_s, **kw)
+        a = np.empty(3)
+        b = np.empty(3)
+        score_joint_branches(raw, raw.shape[0], 0.0, a)
+        score_joint_branches(low, low.shape[0], 0.0, b)
+        assert b[0] < params.joint_weak_ratio * b[1], seed
+        assert b[0] / b[1] < a[0] / a[1] - 0.1, seed
+        assert b[2] > 1.5, seed
+
+
+def test_lowpass_keeps_the_equation() -> None:
+    """Filtering every column alike keeps the ideal joint-centre fit exact: the right branch's residual
+    is still far below the wrong one's."""
+    rows = _rows("squats", lowpass_tau=AngleParams().joint_lowpass_tau_s)
+    out = np.empty(3)
+    score_joint_branches(rows, rows.shape[0], 0.0, out)
+    assert out[0] < 0.4 * out[1]
