@@ -604,11 +604,12 @@ def heading_and_branch(
         principal = 0.5 * math.atan2(st[A_HC_S], st[A_HC_C])
         step = (principal - st[A_DELTA] + 0.5 * math.pi) % math.pi - 0.5 * math.pi
         st[A_DELTA] += step
-    # rate derivatives for the joint-centre evidence (backward differences, low-passed below)
-    if dt > 0.0:
-        for k in range(3):
-            st[A_GD + k] = (g1[k] - st[A_PG + k]) / dt
-            st[A_GD + 3 + k] = (g2[k] - st[A_PG + 3 + k]) / dt
+    # rate derivatives for the joint-centre evidence (backward differences, low-passed below); none
+    # across a gap (the low-pass restarts there, A_JF_ON = 0): the last rate before it is stale
+    fresh = st[A_JF_ON] == 0.0
+    for k in range(3):
+        st[A_GD + k] = (g1[k] - st[A_PG + k]) / dt if dt > 0.0 and not fresh else 0.0
+        st[A_GD + 3 + k] = (g2[k] - st[A_PG + 3 + k]) / dt if dt > 0.0 and not fresh else 0.0
     for k in range(3):
         st[A_PG + k] = g1[k]
         st[A_PG + 3 + k] = g2[k]
