@@ -112,8 +112,12 @@ def score_joint_branches(rows: FloatArray, n: int, delta: float, out: FloatArray
     jac = np.empty((3, 6))
     d = np.empty(3)
     o = np.empty((2, 6))
+    cs = np.empty((2, 2))  # cos, sin of δ + bπ
     for b in range(2):
-        c, s = math.cos(delta + b * math.pi), math.sin(delta + b * math.pi)
+        cs[b, 0] = math.cos(delta + b * math.pi)
+        cs[b, 1] = math.sin(delta + b * math.pi)
+    for b in range(2):
+        c, s = cs[b, 0], cs[b, 1]
         jtj[:, :] = 0.0
         jtd[:] = 0.0
         for k in range(n):
@@ -131,12 +135,14 @@ def score_joint_branches(rows: FloatArray, n: int, delta: float, out: FloatArray
         o[b] = np.linalg.solve(jtj, jtd)
     # per-row residuals of both fits, and block means of their difference
     blocks = np.zeros(N_BLOCKS)
+    counts = np.zeros(N_BLOCKS)
     tot = np.zeros(2)
     per_block = max(n // N_BLOCKS, 1)
     for k in range(n):
+        blk = min(k // per_block, N_BLOCKS - 1)
+        counts[blk] += 1.0
         for b in range(2):
-            c, s = math.cos(delta + b * math.pi), math.sin(delta + b * math.pi)
-            _branch_row(rows[k], c, s, d, jac)
+            _branch_row(rows[k], cs[b, 0], cs[b, 1], d, jac)
             e = 0.0
             for i in range(3):
                 r = d[i]
@@ -144,11 +150,13 @@ def score_joint_branches(rows: FloatArray, n: int, delta: float, out: FloatArray
                     r -= jac[i, p] * o[b, p]
                 e += r * r
             tot[b] += e
-            blocks[min(k // per_block, N_BLOCKS - 1)] += e if b == 1 else -e
+            blocks[blk] += e if b == 1 else -e
     out[0] = tot[0] / max(n, 1)
     out[1] = tot[1] / max(n, 1)
     out[2] = 0.0
     if n >= N_BLOCKS * 2:
+        for i in range(N_BLOCKS):
+            blocks[i] /= counts[i]
         mean = 0.0
         for i in range(N_BLOCKS):
             mean += blocks[i] / N_BLOCKS
