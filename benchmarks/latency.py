@@ -20,6 +20,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -41,9 +42,8 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def _cpu_seconds(root_pid: int) -> float:
-    """utime+stime of ``root_pid`` and its direct children (the pipeline hosts), in s."""
-    total = 0
+def _process_tree(root_pid: int) -> Iterator[tuple[int, list[str]]]:
+    """(pid, /proc/pid/stat fields after the command name) of ``root_pid`` and its direct children."""
     for name in os.listdir("/proc"):
         if not name.isdigit():
             continue
@@ -54,8 +54,12 @@ def _cpu_seconds(root_pid: int) -> float:
             continue
         pid, ppid = int(name), int(fields[1])
         if pid == root_pid or ppid == root_pid:
-            total += int(fields[11]) + int(fields[12])
-    return total / TICK
+            yield pid, fields
+
+
+def _cpu_seconds(root_pid: int) -> float:
+    """utime+stime of ``root_pid`` and its direct children (the pipeline hosts), in s."""
+    return sum(int(fields[11]) + int(fields[12]) for _, fields in _process_tree(root_pid)) / TICK
 
 
 @dataclass

@@ -55,7 +55,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from app.services import wire
-from benchmarks.latency import _free_port
+from benchmarks.latency import _free_port, _process_tree
 
 ADMIN, PASSWORD = "admin", "load-benchmark-password"
 
@@ -63,15 +63,9 @@ ADMIN, PASSWORD = "admin", "load-benchmark-password"
 def _rss_mb(root_pid: int) -> float:
     """Resident memory of ``root_pid`` and its direct children (the pipeline hosts), MB."""
     total = 0
-    for name in os.listdir("/proc"):
-        if not name.isdigit():
-            continue
+    for pid, _ in _process_tree(root_pid):
         try:
-            with open(f"/proc/{name}/stat") as f:
-                ppid = int(f.read().rsplit(")", 1)[1].split()[1])
-            if int(name) != root_pid and ppid != root_pid:
-                continue
-            with open(f"/proc/{name}/status") as f:
+            with open(f"/proc/{pid}/status") as f:
                 for line in f:
                     if line.startswith("VmRSS:"):
                         total += int(line.split()[1])
