@@ -228,6 +228,68 @@ def run_dfjimu(params: PipelineParams, seeds: Sequence[int], log: Callable[[str]
     return out
 
 
+#: random sensor mountings per dfjimu trial in run_dfjimu_mounted (fixed seeds: 100·trial + m)
+MOUNTINGS = 3
+
+
+def remount(rec: Any, rot1: np.ndarray, rot2: np.ndarray) -> Any:
+    """The same recording with sensor n turned on its segment by rot_n (3, 3): v' = rot_n v."""
+    return replace(
+        rec, gyr1=rec.gyr1 @ rot1.T, acc1=rec.acc1 @ rot1.T, gyr2=rec.gyr2 @ rot2.T, acc2=rec.acc2 @ rot2.T
+    )
+
+
+def run_dfjimu_mounted(params: PipelineParams, log: Callable[[str], None]) -> list[str]:
+    """dfjimu with each IMU turned by a fixed random rotation: the rig with sensors mounted anyhow.
+
+    The rig's IMU frames are nearly aligned with each other, so both 6D orientation filters start
+    with the same heading (δ = 0 is right from the first sample); people and other rigs mount their
+    sensors at arbitrary orientations. The hinge angle is the twist of the relative orientation, which
+    a fixed mounting rotation only offsets: the reference angle stands, up to the offset the RMSE removes.
+    """
+    from scipy.spatial.transform import Rotation
+
+    base = shared_data() / "dfjimu_hinge"
+    out = [f"## dfjimu_hinge with random sensor mountings ({MOUNTINGS} per trial, seed 0)", ""]
+    if not (base / "data_1D_01.csv").exists():
+        out += [f"*Skipped: shared data set not found at `{base}` (set KNEE_SHARED_DATA).*", ""]
+        return out
+    out += [
+        "Each IMU's gyro and accelerometer rows turned by a fixed random rotation (scipy",
+        "`Rotation.random(2, random_state=100·trial + m)`), as if strapped on at another orientation.",
+        "Reference: `data_1D_0k.gt.csv` (glitch rows removed); same metric as above.",
+        "",
+        "| trial | mounting | whole | first 10 s | t ≥ 10 s |",
+        "|---|---|---|---|---|",
+    ]
+    vals = []
+    for k in range(1, 6):
+        rec = read_csv(base / f"data_1D_0{k}.csv")
+        gt = np.loadtxt(base / f"data_1D_0{k}.gt.csv", delimiter=",", skiprows=1)
+        early = gt[:, 0] < gt[0, 0] + FIRST_S
+        for m in range(MOUNTINGS):
+            rot = Rotation.random(2, random_state=100 * k + m).as_matrix()
+            result = process(remount(rec, rot[0], rot[1]), params, seed=0)
+            whole = compare_angles(result.t, result.angle_deg, gt[:, 0], gt[:, 1]).rmse_deg
+            first = compare_angles(
+                result.t, result.angle_deg, gt[:, 0], np.where(early, gt[:, 1], np.nan)
+            ).rmse_deg
+            late = compare_angles(result.t, result.angle_deg, gt[:, 0], gt[:, 1], t_min=SETTLE_S).rmse_deg
+            vals.append((whole, first, late))
+            out.append(f"| data_1D_0{k} | {m} | {fmt(whole)} | {fmt(first)} | {fmt(late)} |")
+            log(f"dfjimu mounted {k}.{m}: whole {whole:.2f}°, first 10 s {first:.2f}°, t≥10 s {late:.2f}°")
+    a = np.asarray(vals)
+    med = np.median(a, axis=0)
+    out += [
+        f"| **median** | | **{fmt(float(med[0]))}** | {fmt(float(med[1]))} | {fmt(float(med[2]))} |",
+        f"| mean (worst) | | {fmt(float(a[:, 0].mean()))} ({fmt(float(a[:, 0].max()))}) "
+        f"| {fmt(float(a[:, 1].mean()))} ({fmt(float(a[:, 1].max()))}) "
+        f"| {fmt(float(a[:, 2].mean()))} ({fmt(float(a[:, 2].max()))}) |",
+        "",
+    ]
+    return out
+
+
 # ------------------------------------------------------------------------------------------ simulator
 
 
@@ -525,6 +587,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ]
     if args.only in (None, "dfjimu"):
         lines += run_dfjimu(params, seeds[:1] if args.quick else seeds, log)
+        lines += run_dfjimu_mounted(params, log)
     if args.only in (None, "sim"):
         lines += run_sim(params, seeds, args.quick, log)
     lines.append(f"Benchmark wall time: {time.perf_counter() - started:.0f} s.")

@@ -33,7 +33,7 @@ from pipeline.angle import (
     rotz_matrix,
     track_zero_pose,
 )
-from pipeline.axis.model import SEEL
+from pipeline.axis.model import THESIS
 from pipeline.axis.particle_filter import (
     C_MODEL,
     EV_REINIT,
@@ -90,7 +90,7 @@ def run_block(
     j2s = np.empty(3)
     d1 = np.zeros(3)
     d2 = np.zeros(3)
-    thesis = int(acfg[C_MODEL]) != SEEL
+    thesis = int(acfg[C_MODEL]) == THESIS  # relative rates with the angle stage's heading
     for k in range(t.shape[0]):
         prev = kst[A_PREV_T]
         dt = t[k] - prev if prev == prev else 0.0
@@ -112,8 +112,8 @@ def run_block(
             kcfg, kst, r1, r2, est[0], est[1], g1[k], g2[k], dt, not still, asc[S_CONVERGED] != 0.0,
             mag_recent, work, q1[k], ev, axis_ok, a1[k], a2[k],
         )  # fmt: skip
+        rotz_matrix(kst[A_DELTA_FULL], rz)
         if thesis:
-            rotz_matrix(kst[A_DELTA_FULL], rz)
             r2c[:, :] = rz @ r2
             r12 = r1.T @ r2c  # sensor 2 -> sensor 1
             for i in range(3):
@@ -122,7 +122,7 @@ def run_block(
         if dt > 0.0:
             events |= axis_step(
                 acfg, asc, p1, p2, logw, w, ll, anc, tmp1, tmp2, est, m1, m2, dir1, dir2,
-                g1[k], g2[k], d1, d2, dt, rng, buf,
+                g1[k], g2[k], d1, d2, dt, rng, buf, r1, r2, rz,
             )  # fmt: skip
             if events & EV_REINIT:
                 note_reinitialisation(kst)

@@ -89,9 +89,10 @@ class PipelineParams:
         rate_hz: nominal sample rate (Hz) for the orientation filters; None: 100 Hz online and the
             recording's median rate in ``process``.
         n_particles: particles of the axis filter.
-        model: "hybrid" (default: Seel's orientation-free constraint plus the thesis's at a tenth of
-            its weight; measured best on the real hinge and with soft tissue, BENCHMARKS.md), "seel"
-            or "thesis" (relative-orientation constraint).
+        model: "hybrid" (default: Seel's orientation-free constraint plus the thesis's with each
+            particle's own hinge heading; measured best on the real hinge, mounted at random, and
+            with soft tissue, BENCHMARKS.md), "seel" or "thesis" (relative-orientation constraint
+            with the angle stage's heading correction).
         zero_pose_window_s: still time needed for the automatic zero pose.
         auto_zero_pose: take the zero pose (0°) from the first still period at the start.
     """

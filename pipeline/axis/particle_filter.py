@@ -29,7 +29,14 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
-from pipeline.axis.model import MODEL_NAMES, SEEL, THESIS, seel_loglik, thesis_loglik
+from pipeline.axis.model import (
+    MODEL_NAMES,
+    SEEL,
+    THESIS,
+    own_heading_loglik,
+    seel_loglik,
+    thesis_loglik,
+)
 from pipeline.axis.refine import B_G1, B_G2, B_W, refine_seel, seel_window_cost
 from pipeline.axis.resampling import RESAMPLING_SCHEMES, effective_sample_size, resample
 from pipeline.axis.sphere import dominant_direction, draw_around, draw_uniform, principal_axis
@@ -156,10 +163,11 @@ class AxisParams:
     refine_iterations: int = 6
     refine_planar_dominance: float = 0.9  # above this for both gyros, no Gauss-Newton (see _refine_move)
     # model "hybrid": weight of the thesis term's log-likelihood. Seel's term needs no heading; the
-    # thesis term, even at a tenth, ties the axis to the relative rate (a converged axis 3x sooner
-    # on the real hinge, and soft-tissue walks no longer settle on a wrong member of Seel's family);
-    # at full weight a wrong early heading branch drags the axis along with it
-    hybrid_thesis_weight: float = 0.1
+    # thesis term ties the axis to the relative rate (soft-tissue walks no longer settle on a wrong
+    # member of Seel's family). With each particle's own heading (model.own_heading_loglik) it no
+    # longer leans on the angle stage's δ, which before convergence comes from a wrong axis, so it
+    # counts as much as Seel's: both residuals are rates with the same noise (σ below)
+    hybrid_thesis_weight: float = 1.0
     # planar motion (squats): when a gyro turns about one direction only (dominance of its second
     # moment above this), Seel's constraint has a family of solutions; that direction is then the
     # axis itself, so it becomes a weak prior, ramping in from this dominance to 1
@@ -426,14 +434,17 @@ def axis_step(
     anc: IntArray, tmp1: FloatArray, tmp2: FloatArray, est: FloatArray,
     m1: FloatArray, m2: FloatArray, dir1: FloatArray, dir2: FloatArray,
     g1: FloatArray, g2: FloatArray, d1: FloatArray, d2: FloatArray, dt: float,
-    rng: np.random.Generator, buf: FloatArray,
+    rng: np.random.Generator, buf: FloatArray, r1: FloatArray, r2: FloatArray, rz: FloatArray,
 ) -> int:  # fmt: skip
     """One sample: likelihood update, ESS-triggered resampling + roughening, divergence, estimate.
 
     Args:
         g1, g2: (3,) gyro rad/s in sensor-1 / sensor-2 frames.
-        d1, d2: (3,) relative rates for the thesis model (g1 − R1ᵀR2 g2, g2 − R2ᵀR1 g1); unused by SEEL.
+        d1, d2: (3,) relative rates for the thesis model (g1 − R1ᵀR2 g2, g2 − R2ᵀR1 g1, with the
+            angle stage's heading correction in R2); used by THESIS only.
         dt: s since the previous sample.
+        r1, r2: (3, 3) q_earth_sensor of each sensor; rz: (3, 3) Rz(δ) of the angle stage. Used by
+            HYBRID (``own_heading_loglik``).
     Returns the event bits (EV_*).
     """
     events = 0
@@ -463,13 +474,13 @@ def axis_step(
         best = seel_loglik(p1, p2, g1, g2, inv_two_var, ll)
         for i in range(n):
             logw[i] += ll[i]
-        # the thesis term ties j1 to j2 through the relative orientation, whose heading comes from
-        # the axes themselves without a magnetometer: with one segment still (a seated thigh) that
-        # loop alone decides the still segment's axis, and it can settle on a wrong one
+        # the thesis term ties j1 to j2 through the relative orientation; its heading is each
+        # particle's own (see own_heading_loglik). With one segment still (a seated thigh) that term
+        # alone decides the still segment's axis, and it can settle on a wrong one
         moving = min(1.0, math.sqrt(sc[S_RATE1]) / 0.3, math.sqrt(sc[S_RATE2]) / 0.3)
-        # divergence stays judged on Seel's residual: the thesis one also carries any momentary
-        # error of the relative heading, which is no slipped sensor
-        thesis_loglik(p1, p2, d1, d2, moving * cfg[C_HYBRID_W] * inv_two_var, ll)
+        # divergence stays judged on Seel's residual: the thesis one also carries tilt error and
+        # non-hinge motion, which is no slipped sensor
+        own_heading_loglik(p1, p2, r1, r2, g1, g2, rz, moving * cfg[C_HYBRID_W] * inv_two_var, ll)
     for i in range(n):
         logw[i] += ll[i]
     # planar-motion prior (see AxisParams.planar_dominance); only while the gyro actually moves

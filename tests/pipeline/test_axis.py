@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
 
 from pipeline.axis import AxisParams, effective_sample_size
-from pipeline.axis.model import seel_loglik, seel_residual
+from pipeline.axis.model import own_heading_loglik, seel_loglik, seel_residual, thesis_loglik
 from pipeline.axis.resampling import ancestors_for
 from pipeline.axis.sphere import principal_axis
 
@@ -92,3 +93,51 @@ def test_axis_params_validation() -> None:
         AxisParams(model="nope")
     with pytest.raises(ValueError, match="n_particles"):
         AxisParams(n_particles=3)
+
+
+def _hinge_sample(
+    rng: np.random.Generator, j1: np.ndarray, mount: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One hinge sample: orientations R1, R2 (earth ← sensor) and rates g1, g2 (sensor frames).
+
+    Sensor 2 sits at R2 = R1 · Rot(j1, α) · mount, so its axis is j2 = mountᵀ j1 and R1 j1 = R2 j2;
+    the relative rate is α̇ along that earth axis.
+    """
+    r1 = Rotation.random(random_state=rng).as_matrix()
+    alpha = rng.uniform(-1.5, 1.5)
+    r2 = r1 @ Rotation.from_rotvec(alpha * j1).as_matrix() @ mount
+    g1 = rng.normal(0.0, 2.0, 3)
+    g2 = r2.T @ (r1 @ g1 + rng.normal(0.0, 3.0) * (r1 @ j1))
+    return r1, r2, g1, g2
+
+
+def test_own_heading_thesis_term_needs_no_relative_heading() -> None:
+    """No magnetometer: sensor 2's earth frame is off by an unknown heading ψ. The thesis term with
+    each particle's own heading is still zero at the true axes (either sign), whatever the angle
+    stage's δ, and the plain thesis term with the uncorrected orientations is not."""
+    rng = np.random.default_rng(11)
+    j1 = np.array([0.6, 0.0, 0.8])
+    mount = Rotation.random(random_state=rng).as_matrix()
+    j2 = mount.T @ j1
+    p1 = np.vstack([j1, -j1, rng.standard_normal((40, 3))])
+    p2 = np.vstack([j2, j2, rng.standard_normal((40, 3))])
+    p1 /= np.linalg.norm(p1, axis=1, keepdims=True)
+    p2 /= np.linalg.norm(p2, axis=1, keepdims=True)
+    wrong_delta = Rotation.from_euler("z", 1.1).as_matrix()  # the angle stage's δ, far off
+    ll = np.zeros(42)
+    ll_plain = np.zeros(42)
+    total = np.zeros(42)
+    checked = 0
+    for _ in range(60):
+        r1, r2, g1, g2 = _hinge_sample(rng, j1, mount)
+        r2_est = Rotation.from_euler("z", 0.7).as_matrix() @ r2  # heading error ψ = 0.7 rad
+        own_heading_loglik(p1, p2, r1, r2_est, g1, g2, wrong_delta, 1.0, ll)
+        if np.hypot(*(r1 @ j1)[:2]) ** 2 > 0.1:  # nearer the vertical, the angle stage's δ stands in
+            assert ll[0] > -1e-18 and ll[1] > -1e-18  # zero residual at the true lines, both signs
+            checked += 1
+        total += ll
+        r12 = r1.T @ r2_est
+        thesis_loglik(p1, p2, g1 - r12 @ g2, g2 - r12.T @ g1, 1.0, ll_plain)
+    assert checked > 40
+    assert np.all(total[2:] < -1.0)  # every random pair is far worse
+    assert ll_plain[0] < -1e-3  # the plain term blames the true axes for the heading error
