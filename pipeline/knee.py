@@ -90,9 +90,9 @@ class PipelineParams:
             recording's median rate in ``process``.
         n_particles: particles of the axis filter.
         model: "hybrid" (default: Seel's orientation-free constraint plus the thesis's with each
-            particle's own hinge heading; measured best on the real hinge, mounted at random, and
-            with soft tissue, BENCHMARKS.md), "seel" or "thesis" (relative-orientation constraint
-            with the angle stage's heading correction).
+            particle's own hinge heading; chosen on the real hinge mounted at random, where it
+            cuts the start-up error by 3x; 6D planar motion pays for it, BENCHMARKS.md), "seel" or
+            "thesis" (relative-orientation constraint with the angle stage's heading correction).
         zero_pose_window_s: still time needed for the automatic zero pose.
         auto_zero_pose: take the zero pose (0°) from the first still period at the start.
     """
