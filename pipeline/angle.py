@@ -59,7 +59,8 @@ K_JOINT_SEP = 17
 K_JOINT_TAU = 18
 K_JOINT_T = 19
 K_JOINT_WEAK = 20
-N_KCFG = 21
+K_JOINT_LEVER = 21
+N_KCFG = 22
 
 # --- state indices ---
 A_T = 0  # s since the first sample
@@ -191,6 +192,9 @@ class AngleParams:
     # is linear in the columns, so it still holds, while skin vibration, impacts and the noise of the
     # differentiated rate go (the knee's own acceleration is slower)
     joint_lowpass_tau_s: float = 0.05
+    # the joint centre lies within this distance of the sensors (m, root-sum-square of both lever
+    # arms): a branch that needs the knee metres away does not describe a leg (pipeline.joint_center)
+    joint_max_lever_m: float = 1.0
     implausible_hold_s: float = 0.5
 
     def to_array(self) -> FloatArray:
@@ -214,6 +218,7 @@ class AngleParams:
         c[K_JOINT_TAU] = self.joint_lowpass_tau_s
         c[K_JOINT_T] = self.joint_t_min
         c[K_JOINT_WEAK] = self.joint_weak_ratio
+        c[K_JOINT_LEVER] = self.joint_max_lever_m
         c[K_FUSION_TAU_UNCONV] = self.fusion_tau_unconverged_s
         c[K_CONV_HINT] = math.radians(5.0)
         return c
@@ -644,7 +649,9 @@ def heading_and_branch(
         if st[A_EV_MT] - st[A_EV_EVAL] >= EV_EVERY_S and st[A_EV_N] >= EV_MIN_ROWS:
             st[A_EV_EVAL] = st[A_EV_MT]
             score_branches(st, ev, j1, st[A_DELTA], work)
-            score_joint_branches(ev[:, EV_JOINT:], int(st[A_EV_N]), st[A_DELTA], st[A_EA0 : A_EA0 + 3])
+            score_joint_branches(
+                ev[:, EV_JOINT:], int(st[A_EV_N]), st[A_DELTA], cfg[K_JOINT_LEVER], st[A_EA0 : A_EA0 + 3]
+            )
             cur = int(st[A_BRANCH])
             other = 1 - cur
             # the scores are only as good as the axis they use: the gyro evidence decides only on a

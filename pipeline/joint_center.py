@@ -19,6 +19,11 @@ the wrong branch flips the horizontal part of the knee's acceleration and leaves
 order of that acceleration. A small ridge keeps the solution finite (any point on the axis is a
 joint centre of a hinge).
 
+The joint centre is near the sensors: each is strapped on thigh or shank, within a few tens of cm
+of the knee. The fit keeps (o1, o2) within a ball of ``max_lever_m`` (root-sum-square over both
+sensors): in squats the wrong branch can explain the knee's acceleration, but only with lever arms
+of 1-2 m (the simulator's truth is 0.2 m each), and bounded it leaves a residual 2-3 times larger.
+
 The caller low-passes every column alike (pipeline.angle, ≈2 Hz): the equation is linear in the
 columns with constant (o1, o2), so it still holds, while skin vibration and the noise of the
 differentiated rate drop out. Soft tissue at the movement's own frequencies stays and adds about the
@@ -44,6 +49,7 @@ J_G2 = 15  # 15:24 R2 Γ2
 N_JCOL = 24
 
 RIDGE = 1e-3  # share of the mean diagonal of the normal matrix
+BALL_ITERATIONS = 60  # bisection steps on log λ for the lever-arm bound (relative width 1e-9)
 N_BLOCKS = 8  # blocks of the window for the t statistic of the branch difference
 
 
@@ -98,8 +104,46 @@ def _branch_row(row: FloatArray, c: float, s: float, d: FloatArray, jac: FloatAr
 
 
 @nb.njit(cache=True)
-def score_joint_branches(rows: FloatArray, n: int, delta: float, out: FloatArray) -> None:
+def bounded_solve(jtj: FloatArray, jtd: FloatArray, lam: float, radius: float, o: FloatArray) -> None:
+    """o (k,) := argmin ‖J o − d‖² + λ‖o‖² subject to ‖o‖ ≤ radius, given JᵀJ (k, k) and Jᵀd (k,).
+
+    Inside the ball this is the ridge solution; on its boundary the ridge grows to the λ' ≥ λ with
+    ‖o(λ')‖ = radius (the trust-region solution: ‖o(λ')‖ falls monotonically with λ'), found by
+    bisection on log λ' in the eigenbasis of JᵀJ.
+    """
+    s, v = np.linalg.eigh(jtj)
+    c = v.T @ jtd
+    k = c.shape[0]
+
+    def norm_at(x: float) -> float:
+        t = 0.0
+        for i in range(k):
+            t += (c[i] / (s[i] + x)) ** 2
+        return math.sqrt(t)
+
+    x = lam
+    if norm_at(x) > radius:
+        lo = math.log(max(lam, 1e-300))
+        hi = math.log(max(lam, 1e-300) + math.sqrt(c @ c) / radius)  # ‖o‖ ≤ ‖c‖ / λ' there
+        for _ in range(BALL_ITERATIONS):
+            mid = 0.5 * (lo + hi)
+            if norm_at(math.exp(mid)) > radius:
+                lo = mid
+            else:
+                hi = mid
+        x = math.exp(hi)
+    for p in range(k):
+        acc = 0.0
+        for i in range(k):
+            acc += v[p, i] * c[i] / (s[i] + x)
+        o[p] = acc
+
+
+@nb.njit(cache=True)
+def score_joint_branches(rows: FloatArray, n: int, delta: float, max_lever_m: float, out: FloatArray) -> None:
     """Joint-centre fit of branch b = 0, 1 over the first ``n`` rows (n, N_JCOL); δ in rad.
+
+    The lever arms (o1, o2) are kept within ‖(o1, o2)‖ ≤ max_lever_m (m; see the module docstring).
 
     out (3,): out[b] := mean squared residual (m²/s⁴) of branch b; out[2] := t statistic of the mean
     per-row difference (residual of branch 1 − residual of branch 0) over N_BLOCKS consecutive blocks
@@ -130,9 +174,7 @@ def score_joint_branches(rows: FloatArray, n: int, delta: float, out: FloatArray
             for q in range(p):
                 jtj[p, q] = jtj[q, p]
         lam = RIDGE * (np.trace(jtj) / 6.0 + 1e-12)
-        for p in range(6):
-            jtj[p, p] += lam
-        o[b] = np.linalg.solve(jtj, jtd)
+        bounded_solve(jtj, jtd, lam, max_lever_m, o[b])
     # per-row residuals of both fits, and block means of their difference
     blocks = np.zeros(N_BLOCKS)
     counts = np.zeros(N_BLOCKS)
