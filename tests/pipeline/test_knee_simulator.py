@@ -118,10 +118,9 @@ def test_explicit_zero_pose_applies_at_once() -> None:
     ("kw", "seeds", "tol_deg"),
     [
         (dict(exercise="squats"), range(6), 1.5),
-        # seed 4 has read the wrong heading branch (angle ≈ 0.2 × truth, axis right) since the thesis
-        # term took each particle's own heading: the accelerometer evidence leans right but is not
-        # decisive there (BENCHMARKS.md, session 5), so it is left out; seeds 6 and 7 stand in
-        (dict(exercise="squats", magnetometer=False), (0, 1, 2, 3, 5, 6, 7), 1.5),
+        # seed 4 read the wrong heading branch (28.9°, angle ≈ 0.2 × truth) until the joint-centre
+        # fit kept its lever arms within a leg's size (AngleParams.joint_max_lever_m, session 6)
+        (dict(exercise="squats", magnetometer=False), range(8), 1.5),
         (dict(exercise="knee_extension", magnetometer=False), range(6), 1.5),
         (dict(exercise="walking", magnetometer=False, soft_tissue=True, off_axis_deg=4.0), range(6), 3.0),
         # 25-31° on seeds 1-5 before the joint-centre rows were low-passed and scored by a t statistic
