@@ -22,7 +22,8 @@ joint centre of a hinge).
 The joint centre is near the sensors: each is strapped on thigh or shank, within a few tens of cm
 of the knee. The fit keeps (o1, o2) within a ball of ``max_lever_m`` (root-sum-square over both
 sensors): in squats the wrong branch can explain the knee's acceleration, but only with lever arms
-of 1-2 m (the simulator's truth is 0.2 m each), and bounded it leaves a residual 2-3 times larger.
+of 1-2 m (the simulator's truth is 0.2 m each); bounded, its residual grows 1.8-3.2 times (squats
+without magnetometer, seeds 0-5, 8 and 13).
 
 The caller low-passes every column alike (pipeline.angle, ≈2 Hz): the equation is linear in the
 columns with constant (o1, o2), so it still holds, while skin vibration and the noise of the
