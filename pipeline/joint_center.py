@@ -50,7 +50,7 @@ J_G2 = 15  # 15:24 R2 Γ2
 N_JCOL = 24
 
 RIDGE = 1e-3  # share of the mean diagonal of the normal matrix
-BALL_ITERATIONS = 60  # bisection steps on log λ for the lever-arm bound (relative width 1e-9)
+BALL_ITERATIONS = 60  # bisection steps on log λ for the lever-arm bound (the interval shrinks by 2⁻⁶⁰)
 N_BLOCKS = 8  # blocks of the window for the t statistic of the branch difference
 
 
