@@ -688,9 +688,12 @@ def angle_step(
     j1: FloatArray, j2: FloatArray, g1: FloatArray, g2: FloatArray, dt: float, converged: bool,
     spread_rad: float, r2c: FloatArray, rz: FloatArray, qtmp: FloatArray, work: FloatArray, j2s: FloatArray,
 ) -> int:  # fmt: skip
-    """Eq. 3.9 + zero pose + flexion sign + gyro fusion; writes st[A_ALPHA] (rad) and st[A_BIAS] (deg)."""
+    """Eq. 3.9 + zero pose + flexion sign + gyro fusion; writes st[A_ALPHA] (rad) and st[A_BIAS] (deg).
+
+    ``rz`` (3, 3) holds Rz(st[A_DELTA_FULL]), built by the caller after ``heading_and_branch`` (the
+    kernel uses the same matrix for the axis step); ``r2c`` (3, 3) is scratch for Rz(δ) R2.
+    """
     events = 0
-    rotz_matrix(st[A_DELTA_FULL], rz)
     r2c[:, :] = rz @ r2
     # j2's sign from the 3-D agreement of the two earth axes
     h1, h2 = work[0], work[1]
