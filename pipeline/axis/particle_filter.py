@@ -37,6 +37,7 @@ from pipeline.axis.model import (
     seel_loglik,
     thesis_loglik,
 )
+from pipeline.axis.moves import accumulate, axis_cost, metropolis_correct, new_statistics
 from pipeline.axis.refine import B_G1, B_G2, B_W, refine_seel, seel_window_cost
 from pipeline.axis.resampling import RESAMPLING_SCHEMES, effective_sample_size, resample
 from pipeline.axis.sphere import dominant_direction, draw_around, draw_uniform, principal_axis
@@ -81,7 +82,9 @@ C_GN_CHECK_GAIN = 32
 C_GN_CHECK_MIN_DEG = 33
 C_GN_PLANAR = 34
 C_HYBRID_W = 35
-N_CFG = 36
+C_MH_ON = 36
+C_MH_TAU = 37
+N_CFG = 38
 
 # --- indices into the float64 scalar state array ---
 S_T_MOTION = 0  # s of informative motion since (re)initialisation
@@ -104,7 +107,9 @@ S_DIV_BASE = 16  # slow EMA (τ = 20 s) of the same statistic: what this recordi
 S_DIV_BASE_W = 17  # weight of that EMA so far (bias correction while it fills up)
 S_BUF_T = 18  # motion time (s) of the newest window row
 S_CHECKS = 19  # converged-phase checks that moved particles (diagnostic)
-N_STATE = 20
+S_MH_TRIED = 20  # Metropolis-Hastings moves proposed / accepted (diagnostic)
+S_MH_ACCEPTED = 21
+N_STATE = 22
 
 # --- event bits returned by axis_step ---
 EV_REINIT = 1
@@ -168,6 +173,10 @@ class AxisParams:
     # longer leans on the angle stage's δ, which before convergence comes from a wrong axis, so it
     # counts as much as Seel's: both residuals are rates with the same noise (σ below)
     hybrid_thesis_weight: float = 1.0
+    # with both magnetometers (one north for both sensors), roughening is a Metropolis-Hastings move
+    # against all data so far (see pipeline.axis.moves); the statistics forget over this time
+    mh_moves: bool = True
+    mh_memory_s: float = 60.0
     # planar motion (squats): when a gyro turns about one direction only (dominance of its second
     # moment above this), Seel's constraint has a family of solutions; that direction is then the
     # axis itself, so it becomes a weak prior, ramping in from this dominance to 1
@@ -224,6 +233,8 @@ class AxisParams:
         c[C_GN_CHECK_MIN_DEG] = math.radians(self.refine_check_min_deg)
         c[C_GN_PLANAR] = self.refine_planar_dominance
         c[C_HYBRID_W] = self.hybrid_thesis_weight
+        c[C_MH_ON] = 1.0 if self.mh_moves else 0.0
+        c[C_MH_TAU] = self.mh_memory_s
         return c
 
 
@@ -237,6 +248,8 @@ class AxisState:
         m1, m2: (3, 3) decaying second moments of each gyro (rad²/s²), for the warm start.
         sc: (N_STATE,) scalars, see the S_* indices.
         buf: (W, 7) window of recent informative samples for the refinement: g1, g2 (rad/s), 1/σ.
+        stat: (2, 3, 3) sufficient statistics of the magnetometer-heading thesis term, see
+            ``pipeline.axis.moves``.
     """
 
     def __init__(self, n: int, window: int = 256) -> None:
@@ -255,6 +268,7 @@ class AxisState:
         self.dir1 = np.zeros(3)
         self.dir2 = np.zeros(3)
         self.sc = np.zeros(N_STATE)
+        self.stat = new_statistics()
         self.sc[S_SPREAD1] = self.sc[S_SPREAD2] = math.pi / 2
         self.sc[S_BUF_T] = -1e300
 
@@ -278,9 +292,10 @@ def normalise_weights(logw: FloatArray, w: FloatArray) -> None:
 @nb.njit(cache=True)
 def initialise(
     p1: FloatArray, p2: FloatArray, logw: FloatArray, w: FloatArray, est: FloatArray, sc: FloatArray,
-    rng: np.random.Generator,
+    stat: FloatArray, rng: np.random.Generator,
 ) -> None:  # fmt: skip
-    """Uniform prior on both spheres; forgets the cloud, keeps the sign of the previous estimate."""
+    """Uniform prior on both spheres; forgets the cloud and the move statistics, keeps the sign of
+    the previous estimate."""
     draw_uniform(p1, rng)
     draw_uniform(p2, rng)
     n = logw.shape[0]
@@ -296,6 +311,7 @@ def initialise(
     sc[S_BUF_POS] = 0.0
     sc[S_SINCE_GN] = 0.0
     sc[S_BUF_T] = -1e300
+    stat[:, :, :] = 0.0  # from before a slip as well
     # the estimate itself is kept: the next power iterations start from it, so after a re-initialisation
     # the axis comes back with the sign it had (continuity of the angle's sign)
     sc[S_SPREAD1] = principal_axis(p1, w, est[0].copy(), 30)
@@ -323,9 +339,22 @@ def _update_moment(m: FloatArray, g: FloatArray, a: float) -> None:
 def _move_to(
     cfg: FloatArray, sc: FloatArray, p1: FloatArray, p2: FloatArray, logw: FloatArray, w: FloatArray,
     j1: FloatArray, j2: FloatArray, rng: np.random.Generator, at_top: bool,
-) -> None:  # fmt: skip
+    est: FloatArray, stat: FloatArray, use_moves: bool,
+) -> bool:  # fmt: skip
     """Move the lightest particles next to (j1, j2) (resample-move), at the weight of the heaviest
-    (``at_top``) or of the median particle (the data that follow decide whether they win)."""
+    (``at_top``) or of the median particle (the data that follow decide whether they win).
+
+    With the move statistics in use (``use_moves``), (j1, j2) must explain all data so far at least
+    as well as the estimate ``est`` (2, 3): the window refinements fit Seel's heading-free residual
+    over the last seconds, which soft tissue can bend to a wrong minimum. Returns whether it moved.
+    """
+    if use_moves:
+        here = axis_cost(stat, 0, est[0, 0], est[0, 1], est[0, 2]) + axis_cost(
+            stat, 1, est[1, 0], est[1, 1], est[1, 2]
+        )
+        there = axis_cost(stat, 0, j1[0], j1[1], j1[2]) + axis_cost(stat, 1, j2[0], j2[1], j2[2])
+        if there > here:
+            return False
     n_move = int(cfg[C_GN_FRAC] * p1.shape[0])
     order = np.argsort(w)
     spread = max(sc[S_SPREAD1], sc[S_SPREAD2])
@@ -338,13 +367,14 @@ def _move_to(
         logw[i] = top
     normalise_weights(logw, w)
     sc[S_GN_MOVES] += 1.0
+    return True
 
 
 @nb.njit(cache=True)
 def _refine_move(
     cfg: FloatArray, sc: FloatArray, p1: FloatArray, p2: FloatArray, logw: FloatArray, w: FloatArray,
     est: FloatArray, m1: FloatArray, m2: FloatArray, dir1: FloatArray, dir2: FloatArray,
-    buf: FloatArray, rng: np.random.Generator,
+    buf: FloatArray, rng: np.random.Generator, stat: FloatArray, use_moves: bool,
 ) -> bool:  # fmt: skip
     """While searching: refine from the estimate and from the dominant gyro directions; move
     particles if it explains the window better."""
@@ -359,8 +389,9 @@ def _refine_move(
         # minima and Gauss-Newton drifts along it to fit the noise; the dominant directions are the
         # axes themselves, so offer them unrefined and leave the rest to the filter
         if seel_window_cost(buf, n, dir1, dir2) < 0.95 * current:
-            _move_to(cfg, sc, p1, p2, logw, w, dir1.copy(), dir2.copy(), rng, True)
-            return True
+            return _move_to(
+                cfg, sc, p1, p2, logw, w, dir1.copy(), dir2.copy(), rng, True, est, stat, use_moves
+            )
         return False
     best = refine_seel(buf, n, best1, best2, int(cfg[C_GN_ITERS]))
     if dom1 > 0.0 and dom2 > 0.0:
@@ -371,8 +402,7 @@ def _refine_move(
             best, best1, best2 = cost, c1, c2
     if not best < 0.95 * current:
         return False
-    _move_to(cfg, sc, p1, p2, logw, w, best1, best2, rng, True)
-    return True
+    return _move_to(cfg, sc, p1, p2, logw, w, best1, best2, rng, True, est, stat, use_moves)
 
 
 @nb.njit(cache=True)
@@ -386,7 +416,7 @@ def _axis_gap(a: FloatArray, b: FloatArray) -> float:
 def _escape_check(
     cfg: FloatArray, sc: FloatArray, p1: FloatArray, p2: FloatArray, logw: FloatArray, w: FloatArray,
     est: FloatArray, m1: FloatArray, m2: FloatArray, dir1: FloatArray, dir2: FloatArray,
-    buf: FloatArray, rng: np.random.Generator,
+    buf: FloatArray, rng: np.random.Generator, stat: FloatArray, use_moves: bool,
 ) -> bool:  # fmt: skip
     """After convergence: is there a clearly better, distinct minimum of the window than the estimate?
 
@@ -421,10 +451,10 @@ def _escape_check(
             b1[:] = c1
             b2[:] = c2
             found = True
-    if found:
-        _move_to(cfg, sc, p1, p2, logw, w, b1, b2, rng, False)
+    if found and _move_to(cfg, sc, p1, p2, logw, w, b1, b2, rng, False, est, stat, use_moves):
         sc[S_CHECKS] += 1.0
-    return found
+        return True
+    return False
 
 
 @nb.njit(cache=True)
@@ -435,6 +465,7 @@ def axis_step(
     m1: FloatArray, m2: FloatArray, dir1: FloatArray, dir2: FloatArray,
     g1: FloatArray, g2: FloatArray, d1: FloatArray, d2: FloatArray, dt: float,
     rng: np.random.Generator, buf: FloatArray, r1: FloatArray, r2: FloatArray, rz: FloatArray,
+    stat: FloatArray, mag_heading: bool,
 ) -> int:  # fmt: skip
     """One sample: likelihood update, ESS-triggered resampling + roughening, divergence, estimate.
 
@@ -445,6 +476,8 @@ def axis_step(
         dt: s since the previous sample.
         r1, r2: (3, 3) q_earth_sensor of each sensor; rz: (3, 3) Rz(δ) of the angle stage. Used by
             HYBRID (``own_heading_loglik``).
+        stat: (2, 3, 3) move statistics; mag_heading: both magnetometers are recent, so R1, R2 share
+            one heading reference and the sample feeds ``stat`` (``pipeline.axis.moves``).
     Returns the event bits (EV_*).
     """
     events = 0
@@ -466,6 +499,11 @@ def axis_step(
     var_eff = var * widen * widen
     inv_two_var = (dt / cfg[C_DT_REF]) / (2.0 * var_eff)
     model = int(cfg[C_MODEL])
+    # how much both segments move (τ = 1 s): a still segment says nothing about its own axis
+    moving = min(1.0, math.sqrt(sc[S_RATE1]) / 0.3, math.sqrt(sc[S_RATE2]) / 0.3)
+    use_moves = mag_heading and cfg[C_MH_ON] != 0.0
+    if use_moves:
+        accumulate(stat, r1, r2, g1, g2, moving * inv_two_var, min(1.0, dt / cfg[C_MH_TAU]))
     if model == SEEL:
         best = seel_loglik(p1, p2, g1, g2, inv_two_var, ll)
     elif model == THESIS:
@@ -477,7 +515,6 @@ def axis_step(
         # the thesis term ties j1 to j2 through the relative orientation; its heading is each
         # particle's own (see own_heading_loglik). With one segment still (a seated thigh) that term
         # alone decides the still segment's axis, and it can settle on a wrong one
-        moving = min(1.0, math.sqrt(sc[S_RATE1]) / 0.3, math.sqrt(sc[S_RATE2]) / 0.3)
         # divergence stays judged on Seel's residual: the thesis one also carries tilt error and
         # non-hinge motion, which is no slipped sensor
         own_heading_loglik(p1, p2, r1, r2, g1, g2, rz, moving * cfg[C_HYBRID_W] * inv_two_var, ll)
@@ -519,7 +556,7 @@ def axis_step(
         and sc[S_DIV] > cfg[C_DIV_THRESH]
         and sc[S_DIV] > cfg[C_DIV_RATIO] * baseline
     ):
-        initialise(p1, p2, logw, w, est, sc, rng)
+        initialise(p1, p2, logw, w, est, sc, stat, rng)
         sc[S_REINITS] += 1.0
         return EV_REINIT
 
@@ -546,6 +583,9 @@ def axis_step(
         s2 *= min(1.0, math.sqrt(sc[S_RATE2]) / 0.3)
         _roughen(p1, s1, rng)
         _roughen(p2, s2, rng)
+        if use_moves:  # the roughening step as a Metropolis-Hastings move against all data so far
+            sc[S_MH_TRIED] += n
+            sc[S_MH_ACCEPTED] += metropolis_correct(stat, p1, p2, tmp1, tmp2, rng)
         # warm start: during the first seconds, re-seed a share around each gyro's dominant direction
         if sc[S_T_MOTION] < cfg[C_WARM_WINDOW]:
             sc[S_DOM1] = dominant_direction(m1, dir1)
@@ -581,11 +621,13 @@ def axis_step(
         if sc[S_BUF_N] >= cfg[C_GN_MIN]:
             if searching and sc[S_SINCE_GN] >= cfg[C_GN_EVERY]:
                 sc[S_SINCE_GN] = 0.0
-                if _refine_move(cfg, sc, p1, p2, logw, w, est, m1, m2, dir1, dir2, buf, rng):
+                if _refine_move(cfg, sc, p1, p2, logw, w, est, m1, m2, dir1, dir2, buf, rng, stat, use_moves):
                     iterations = 8
             elif not searching and sc[S_SINCE_GN] * cfg[C_GN_SPACING] >= cfg[C_GN_CHECK_EVERY]:
                 sc[S_SINCE_GN] = 0.0
-                if _escape_check(cfg, sc, p1, p2, logw, w, est, m1, m2, dir1, dir2, buf, rng):
+                if _escape_check(
+                    cfg, sc, p1, p2, logw, w, est, m1, m2, dir1, dir2, buf, rng, stat, use_moves
+                ):
                     iterations = 8
 
     sc[S_SPREAD1] = principal_axis(p1, w, est[0], iterations)
