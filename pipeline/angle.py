@@ -577,6 +577,11 @@ def _joint_decisive(cfg: FloatArray, st: FloatArray, better: int) -> bool:
     return bool(e_b < cfg[K_JOINT_RATIO] * e_o or (t > cfg[K_JOINT_T] and e_b < cfg[K_JOINT_WEAK] * e_o))
 
 
+#: product of the horizontal lengths of R1 j1 and R2 j2 (1: both axes horizontal) from which the
+#: hinge heading low-pass runs at its full rate at rest; below it, proportionally slower
+HEADING_FULL_WEIGHT = 0.25
+
+
 @nb.njit(cache=True)
 def heading_and_branch(
     cfg: FloatArray, st: FloatArray, r1: FloatArray, r2: FloatArray, j1: FloatArray, j2: FloatArray,
@@ -602,6 +607,12 @@ def heading_and_branch(
         d2 = 2.0 * (math.atan2(h1[1], h1[0]) - math.atan2(h2[1], h2[0]))
         tau = min(cfg[K_HEADING_TAU], cfg[K_HEADING_TAU_MIN] + 0.5 * st[A_T_CONV])
         a = min(1.0, dt / tau)
+        if not moving:
+            # at rest, a time-based window fills with samples that all say the same; with the axis
+            # near the vertical they say nothing about δ (a rig on its side, held still: dfjimu trial 5,
+            # t = 169-182 s, δ wandered 14° and the angle with it). Then hold δ; in motion it must follow
+            # the axis quickly (start-up, a slip)
+            a *= min(1.0, wgt / HEADING_FULL_WEIGHT)
         st[A_HC_C] += a * (wgt * math.cos(d2) - st[A_HC_C])
         st[A_HC_S] += a * (wgt * math.sin(d2) - st[A_HC_S])
         # δ is only known modulo π; keep it continuous (unwrapped) so crossing ±90° never flips the

@@ -116,3 +116,21 @@ def test_online_equals_batch_across_a_gap(recording) -> None:  # type: ignore[no
     pipe = pipeline_for(rec, seed=5)
     online = np.array([pipe.update(rec.sample(k)).angle_deg for k in range(len(rec))])
     np.testing.assert_array_equal(online, batch.angle_deg)
+
+
+def test_angle_holds_at_rest_with_a_vertical_axis() -> None:
+    """Trial 05, t = 155-190 s: the rig rests on its side for 13 s with the hinge axis near the vertical.
+
+    The hinge then says nothing about the relative heading δ, and the angle about a vertical axis is
+    the relative heading itself. With a time-based low-pass, δ followed the near-vertical axis's
+    noisy heading and the angle drifted 33° while the rig stood still (after the fix: 3.1°; the
+    optical reference moves 1.0° in the same window; what remains is the 6D filters' heading drift).
+    """
+    rec = read_csv(DATA / "data_1D_05.rows7750-9499.csv")
+    gt = np.loadtxt(DATA / "data_1D_05.gt.rows7750-9499.csv", delimiter=",", skiprows=1)
+    result = process(rec, seed=0)
+    np.testing.assert_allclose(result.t, gt[:, 0])
+    rest = (result.t >= 170.0) & (result.t <= 181.5)
+    assert result.converged[rest].all()
+    assert np.ptp(gt[rest, 1]) < 1.5
+    assert np.ptp(result.angle_deg[rest]) < 6.0
