@@ -587,8 +587,11 @@ def heading_and_branch(
     cfg: FloatArray, st: FloatArray, r1: FloatArray, r2: FloatArray, j1: FloatArray, j2: FloatArray,
     g1: FloatArray, g2: FloatArray, dt: float, moving: bool, converged: bool, mag_recent: bool,
     work: FloatArray, q1: FloatArray, ev: FloatArray, axis_ok: bool, a1: FloatArray, a2: FloatArray,
+    jrow: FloatArray,
 ) -> int:  # fmt: skip
     """Update the hinge-based relative heading δ and its branch. Returns EV_BRANCH on a switch.
+
+    ``jrow`` (N_JCOL,) is scratch for this sample's joint-centre row.
 
     The branch is re-scored every EV_EVERY_S of motion over the evidence window (``ev``, see N_EV)
     with today's axis and δ.
@@ -629,7 +632,6 @@ def heading_and_branch(
     for k in range(3):
         st[A_PG + k] = g1[k]
         st[A_PG + 3 + k] = g2[k]
-    jrow = np.empty(N_JCOL)
     joint_row(r1, r2, a1, a2, g1, g2, st[A_GD : A_GD + 3], st[A_GD + 3 : A_GD + 6], jrow)
     if st[A_JF_ON] == 0.0:
         st[A_JF_ON] = 1.0

@@ -42,6 +42,7 @@ from pipeline.axis.particle_filter import (
     S_SPREAD2,
     axis_step,
 )
+from pipeline.joint_center import N_JCOL
 from pipeline.rom import R_MAX, R_MIN, R_REPS, rom_restart, rom_step
 
 FloatArray = NDArray[np.float64]
@@ -87,6 +88,7 @@ def run_block(
     rz = np.empty((3, 3))
     qtmp = np.empty((3, 3))
     work = np.empty((6, 3))
+    jrow = np.empty(N_JCOL)
     j2s = np.empty(3)
     d1 = np.zeros(3)
     d2 = np.zeros(3)
@@ -110,7 +112,7 @@ def run_block(
         )
         events |= heading_and_branch(
             kcfg, kst, r1, r2, est[0], est[1], g1[k], g2[k], dt, not still, asc[S_CONVERGED] != 0.0,
-            mag_recent, work, q1[k], ev, axis_ok, a1[k], a2[k],
+            mag_recent, work, q1[k], ev, axis_ok, a1[k], a2[k], jrow,
         )  # fmt: skip
         rotz_matrix(kst[A_DELTA_FULL], rz)
         if thesis:

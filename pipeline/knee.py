@@ -27,7 +27,12 @@ from pipeline.angle import (
     note_gap,
 )
 from pipeline.axis.particle_filter import (
+    S_CHECKS,
+    S_GN_MOVES,
+    S_MH_ACCEPTED,
+    S_MH_TRIED,
     S_REINITS,
+    S_RESAMPLES,
     AxisParams,
     AxisState,
     initialise,
@@ -192,6 +197,13 @@ class Summary:
     j2: FloatArray
     axis_spread_deg: float
     reinitialisations: int
+    # particle-filter diagnostics since the start: resamplings, window refinements that moved
+    # particles (of which converged-phase escapes), Metropolis-Hastings acceptance (NaN: no moves,
+    # i.e. no magnetometer)
+    resamples: int = 0
+    refinement_moves: int = 0
+    escape_moves: int = 0
+    mh_acceptance: float = math.nan
 
     def lines(self) -> list[str]:
         """A one-screen human summary."""
@@ -210,6 +222,9 @@ class Summary:
             f"knee axis j1      {vec(self.j1)} (sensor 1 / thigh frame)",
             f"knee axis j2      {vec(self.j2)} (sensor 2 / shank frame)",
             f"axis spread       {self.axis_spread_deg:.2f} deg, re-initialisations {self.reinitialisations}",
+            f"particle filter   {self.resamples} resamplings, {self.refinement_moves} refinement moves "
+            f"({self.escape_moves} escapes), MH acceptance "
+            + (f"{100.0 * self.mh_acceptance:.0f}%" if math.isfinite(self.mh_acceptance) else "-"),
         ]
 
 
@@ -327,6 +342,7 @@ class KneePipeline:
 
     def summary(self) -> Summary:
         o = self._last_out
+        sc = self._ax.sc
         lo, hi = float(o[O_ROM_MIN]), float(o[O_ROM_MAX])
         if not (math.isfinite(lo) and math.isfinite(hi)):
             lo = hi = math.nan
@@ -342,7 +358,11 @@ class KneePipeline:
             j1=o[O_J1 : O_J1 + 3].copy(),
             j2=o[O_J2 : O_J2 + 3].copy(),
             axis_spread_deg=float(o[O_SPREAD]),
-            reinitialisations=int(self._ax.sc[S_REINITS]),
+            reinitialisations=int(sc[S_REINITS]),
+            resamples=int(sc[S_RESAMPLES]),
+            refinement_moves=int(sc[S_GN_MOVES]),
+            escape_moves=int(sc[S_CHECKS]),
+            mh_acceptance=float(sc[S_MH_ACCEPTED] / sc[S_MH_TRIED]) if sc[S_MH_TRIED] > 0 else math.nan,
         )
 
     # --- internals --------------------------------------------------------------------------------

@@ -84,3 +84,19 @@ def test_moves_keep_the_axis_under_soft_tissue() -> None:
             out.append(float(np.median(np.maximum(e1, e2)[late])))
     assert max(with_moves) < 6.0, with_moves
     assert np.mean(with_moves) < 0.5 * np.mean(without), (with_moves, without)
+
+
+def test_summary_reports_the_filter_diagnostics() -> None:
+    """Resamplings and moves are counted; the MH acceptance exists only with magnetometers."""
+    for magnetometer in (True, False):
+        sim = simulate(
+            SimParams(exercise="walking", duration_s=15.0, magnetometer=magnetometer),
+            np.random.default_rng(0),
+        )
+        s = process(sim.recording, seed=0).summary
+        assert s.resamples > 0 and s.refinement_moves >= s.escape_moves >= 0
+        if magnetometer:
+            assert 0.0 < s.mh_acceptance < 1.0
+        else:
+            assert math.isnan(s.mh_acceptance)
+        assert any(line.startswith("particle filter") for line in s.lines())

@@ -78,7 +78,7 @@ def test_frames_and_summary(recording) -> None:  # type: ignore[no-untyped-def]
     np.testing.assert_allclose(np.linalg.norm(cloud.j2, axis=1), 1.0)
     s = pipe.summary()
     assert s.n_samples == 700 and s.rom_range_deg > 30
-    assert len(s.lines()) == 7
+    assert len(s.lines()) == 8
     pipe.reset_axis()
     assert pipe.summary().reinitialisations == 1
     with pytest.raises(ValueError, match="time must increase"):
