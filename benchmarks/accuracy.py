@@ -314,6 +314,7 @@ class SimRow:
     axis_settled: float
     axis_settled_ref: float
     seconds: float
+    axis_at_10_ref: float = math.nan  # the same against the §3.2.1 reference axis
     # slip cases only (NaN otherwise)
     pre_slip: float = math.nan
     reconverge: float = math.nan
@@ -391,6 +392,7 @@ def run_one(case: SimCase, seed: int, params: PipelineParams) -> SimRow:
         axis_settled=float(np.nanmedian(err[result.t >= truth.t[0] + SETTLE_S])),
         axis_settled_ref=float(np.nanmedian(err_ref[result.t >= truth.t[0] + SETTLE_S])),
         seconds=secs,
+        axis_at_10_ref=float(err_ref[min(k10, err_ref.size - 1)]),
     )
     t_slip = case.overrides.get("slip_at_s")
     if t_slip is not None:
@@ -487,13 +489,14 @@ def sim_tables(rows: list[SimRow], seeds: Sequence[int]) -> list[str]:
         "offset and sign (lag ±3 samples); `raw` = no offset removed (the simulator's zero is the standing",
         "pose the pipeline zeroes on); axis error = worse of j1/j2 against the true axis, at 10 s after the",
         "true motion starts, and its median over t ≥ 10 s. Soft tissue = 5-15 Hz wobble of each sensor",
-        "(1-3°, 0.5-1.5 mm); off-axis = 4° ab/adduction + rotation coupled to flexion. `vs §3.2.1 axis`:",
-        "the same median against the thesis's reference axis computed from the true orientations (what an",
-        "optical reference would report; it differs from the nominal axis under off-axis coupling).",
+        "(1-3°, 0.5-1.5 mm); off-axis = 4° ab/adduction + rotation coupled to flexion. `vs §3.2.1`: the",
+        "same errors against the thesis's reference axis computed from the true orientations (what an",
+        "optical reference would report; it differs from the nominal axis under off-axis coupling). `met`",
+        "judges the worst seed against the nominal axis.",
         "",
         "| exercise | sensors | condition | **t ≥ 10 s RMSE** | whole RMSE | raw t ≥ 10 s | axis @10 s "
-        "| axis median t ≥ 10 s | (vs §3.2.1 axis) | target | met |",
-        "|" + "---|" * 11,
+        "| (vs §3.2.1) | axis median t ≥ 10 s | (vs §3.2.1 axis) | target | met |",
+        "|" + "---|" * 12,
     ]
     for c in grid:
         rs = [r for r in rows if r.case == c]
@@ -504,7 +507,8 @@ def sim_tables(rows: list[SimRow], seeds: Sequence[int]) -> list[str]:
         out.append(
             f"| {c.exercise} | {c.sensors} | {c.condition} | **{cell([r.settled for r in rs])}** "
             f"| {cell([r.whole for r in rs])} | {cell([r.settled_raw for r in rs])} "
-            f"| {cell([r.axis_at_10 for r in rs])} | {cell([r.axis_settled for r in rs])} "
+            f"| {cell([r.axis_at_10 for r in rs])} | {cell([r.axis_at_10_ref for r in rs])} "
+            f"| {cell([r.axis_settled for r in rs])} "
             f"| {cell([r.axis_settled_ref for r in rs])} "
             f"| {desc} | {'yes' if met else '**no**'} |"
         )
