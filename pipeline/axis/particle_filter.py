@@ -37,7 +37,15 @@ from pipeline.axis.model import (
     seel_loglik,
     thesis_loglik,
 )
-from pipeline.axis.moves import accumulate, axis_cost, metropolis_correct, new_statistics
+from pipeline.axis.moves import (
+    accumulate,
+    axis_cost,
+    fit_heading,
+    heading_observability,
+    metropolis_correct,
+    new_statistics,
+    refresh,
+)
 from pipeline.axis.refine import B_G1, B_G2, B_W, refine_seel, seel_window_cost
 from pipeline.axis.resampling import RESAMPLING_SCHEMES, effective_sample_size, resample
 from pipeline.axis.sphere import dominant_direction, draw_around, draw_uniform, principal_axis
@@ -84,7 +92,11 @@ C_GN_PLANAR = 34
 C_HYBRID_W = 35
 C_MH_ON = 36
 C_MH_TAU = 37
-N_CFG = 38
+C_MH_FIT_S = 38
+C_MH_PRIOR = 39
+C_MH_GATE = 40
+C_MH_OBS_MIN = 41
+N_CFG = 42
 
 # --- indices into the float64 scalar state array ---
 S_T_MOTION = 0  # s of informative motion since (re)initialisation
@@ -109,7 +121,11 @@ S_BUF_T = 18  # motion time (s) of the newest window row
 S_CHECKS = 19  # converged-phase checks that moved particles (diagnostic)
 S_MH_TRIED = 20  # Metropolis-Hastings moves proposed / accepted (diagnostic)
 S_MH_ACCEPTED = 21
-N_STATE = 22
+S_MH_PSI = 22  # fitted heading offset of sensor 2's magnetic heading against sensor 1's, rad
+S_MH_W = 23  # total likelihood scale in the statistics (same forgetting), s²/rad²
+S_MH_FIT_T = 24  # motion time of the last heading fit, s
+S_MH_OBS = 25  # heading observability at the last fit (pipeline.axis.moves.heading_observability)
+N_STATE = 26
 
 # --- event bits returned by axis_step ---
 EV_REINIT = 1
@@ -177,6 +193,15 @@ class AxisParams:
     # against all data so far (see pipeline.axis.moves); the statistics forget over this time
     mh_moves: bool = True
     mh_memory_s: float = 60.0
+    # the magnetometers' relative heading is trusted only as a prior: every mh_fit_every_s of motion the
+    # heading offset that best explains all data so far is fitted (a local field can turn one sensor's
+    # north by tens of degrees with no change of norm or dip); mh_prior_rate_rad_s is the prior's
+    # strength as the rate whose heading error it outweighs (where the gyros cannot see the heading,
+    # motion in one plane, the prior decides)
+    mh_fit_every_s: float = 1.0
+    mh_prior_rate_rad_s: float = 0.5
+    mh_heading_gate_deg: float = 10.0
+    mh_min_observability: float = 0.5
     # planar motion (squats): when a gyro turns about one direction only (dominance of its second
     # moment above this), Seel's constraint has a family of solutions; that direction is then the
     # axis itself, so it becomes a weak prior, ramping in from this dominance to 1
@@ -235,6 +260,10 @@ class AxisParams:
         c[C_HYBRID_W] = self.hybrid_thesis_weight
         c[C_MH_ON] = 1.0 if self.mh_moves else 0.0
         c[C_MH_TAU] = self.mh_memory_s
+        c[C_MH_FIT_S] = self.mh_fit_every_s
+        c[C_MH_PRIOR] = self.mh_prior_rate_rad_s
+        c[C_MH_GATE] = math.radians(self.mh_heading_gate_deg)
+        c[C_MH_OBS_MIN] = self.mh_min_observability
         return c
 
 
@@ -312,6 +341,9 @@ def initialise(
     sc[S_SINCE_GN] = 0.0
     sc[S_BUF_T] = -1e300
     stat[:, :, :] = 0.0  # from before a slip as well
+    sc[S_MH_PSI] = 0.0
+    sc[S_MH_W] = 0.0
+    sc[S_MH_FIT_T] = 0.0
     # the estimate itself is kept: the next power iterations start from it, so after a re-initialisation
     # the axis comes back with the sign it had (continuity of the angle's sign)
     sc[S_SPREAD1] = principal_axis(p1, w, est[0].copy(), 30)
@@ -349,6 +381,7 @@ def _move_to(
     over the last seconds, which soft tissue can bend to a wrong minimum. Returns whether it moved.
     """
     if use_moves:
+        refresh(stat, 0.0)
         here = axis_cost(stat, 0, est[0, 0], est[0, 1], est[0, 2]) + axis_cost(
             stat, 1, est[1, 0], est[1, 1], est[1, 2]
         )
@@ -501,9 +534,21 @@ def axis_step(
     model = int(cfg[C_MODEL])
     # how much both segments move (τ = 1 s): a still segment says nothing about its own axis
     moving = min(1.0, math.sqrt(sc[S_RATE1]) / 0.3, math.sqrt(sc[S_RATE2]) / 0.3)
-    use_moves = mag_heading and cfg[C_MH_ON] != 0.0
-    if use_moves:
-        accumulate(stat, r1, r2, g1, g2, moving * inv_two_var, min(1.0, dt / cfg[C_MH_TAU]))
+    use_moves = False
+    if mag_heading and cfg[C_MH_ON] != 0.0:
+        forget = min(1.0, dt / cfg[C_MH_TAU])
+        accumulate(stat, r1, r2, g1, g2, moving * inv_two_var, forget)
+        sc[S_MH_W] = (1.0 - forget) * sc[S_MH_W] + moving * inv_two_var
+        if t_motion - sc[S_MH_FIT_T] >= cfg[C_MH_FIT_S]:
+            sc[S_MH_FIT_T] = t_motion
+            prior = sc[S_MH_W] * cfg[C_MH_PRIOR] ** 2
+            sc[S_MH_PSI] = fit_heading(stat, prior)
+            sc[S_MH_OBS] = heading_observability(stat, sc[S_MH_PSI], prior)
+        # the magnetometers' heading is used as it is, and only while the gyros confirm it: they see
+        # the heading better than the prior states it, and do not ask for a clearly different one (a
+        # local field turned one sensor's north). In motion in one plane they cannot tell a wrong
+        # heading from a right one, and moves built on a wrong one pull the axis tens of degrees off
+        use_moves = sc[S_MH_OBS] > cfg[C_MH_OBS_MIN] and abs(sc[S_MH_PSI]) < cfg[C_MH_GATE]
     if model == SEEL:
         best = seel_loglik(p1, p2, g1, g2, inv_two_var, ll)
     elif model == THESIS:
@@ -584,6 +629,7 @@ def axis_step(
         _roughen(p1, s1, rng)
         _roughen(p2, s2, rng)
         if use_moves:  # the roughening step as a Metropolis-Hastings move against all data so far
+            refresh(stat, 0.0)  # S at the magnetometers' own heading
             sc[S_MH_TRIED] += n
             sc[S_MH_ACCEPTED] += metropolis_correct(stat, p1, p2, tmp1, tmp2, rng)
         # warm start: during the first seconds, re-seed a share around each gyro's dominant direction
