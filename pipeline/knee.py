@@ -198,8 +198,8 @@ class Summary:
     axis_spread_deg: float
     reinitialisations: int
     # particle-filter diagnostics since the start: resamplings, window refinements that moved
-    # particles (of which converged-phase escapes), Metropolis-Hastings acceptance (NaN: no moves,
-    # i.e. no magnetometer)
+    # particles (of which converged-phase escapes), Metropolis-Hastings acceptance (NaN: no moves:
+    # no magnetometer, or its heading never confirmed by the gyros)
     resamples: int = 0
     refinement_moves: int = 0
     escape_moves: int = 0

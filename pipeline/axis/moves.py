@@ -193,8 +193,8 @@ def heading_observability(stat: FloatArray, psi: float, prior: float) -> float:
 
 @nb.njit(cache=True)
 def axis_cost(stat: FloatArray, n: int, x: float, y: float, z: float) -> float:
-    """Σₜ cₜ ‖dₙ,ₜ × j‖² = jᵀ (tr(Sₙ) I − Sₙ) j at the fitted heading offset (``refresh``) for the unit
-    axis j = (x, y, z) of sensor n ∈ {0, 1}."""
+    """Σₜ cₜ ‖dₙ,ₜ × j‖² = jᵀ (tr(Sₙ) I − Sₙ) j at the heading offset last given to ``refresh`` (the
+    filter uses 0: the magnetometers' own heading) for the unit axis j = (x, y, z) of sensor n ∈ {0, 1}."""
     s = stat[n, M_ROWS:, :3]
     tr = s[0, 0] + s[1, 1] + s[2, 2]
     q = (
@@ -212,8 +212,8 @@ def metropolis_correct(
     """Accept each moved particle (p1ᵢ, p2ᵢ) from its parent (o1ᵢ, o2ᵢ) with probability
     min(1, exp(cost(parent) − cost(moved))); a rejected one goes back to its parent.
 
-    The roughening kernel is symmetric, so this is the Metropolis rule for the target
-    exp(−cost). All arrays (N, 3), unit rows. Returns the number accepted.
+    The roughening kernel (Gaussian jitter, renormalised) is symmetric to first order, so this is
+    the Metropolis rule for the target exp(−cost). All arrays (N, 3), unit rows. Returns the number accepted.
     """
     accepted = 0
     for i in range(p1.shape[0]):

@@ -189,8 +189,9 @@ class AxisParams:
     # longer leans on the angle stage's δ, which before convergence comes from a wrong axis, so it
     # counts as much as Seel's: both residuals are rates with the same noise (σ below)
     hybrid_thesis_weight: float = 1.0
-    # with both magnetometers (one north for both sensors), roughening is a Metropolis-Hastings move
-    # against all data so far (see pipeline.axis.moves); the statistics forget over this time
+    # with both magnetometers (one north for both sensors) and while the gyros confirm that north,
+    # roughening is a Metropolis-Hastings move against all data so far (see pipeline.axis.moves); the
+    # statistics forget over this time
     mh_moves: bool = True
     mh_memory_s: float = 60.0
     # the magnetometers' relative heading is trusted only as a prior: every mh_fit_every_s of motion the
@@ -277,8 +278,7 @@ class AxisState:
         m1, m2: (3, 3) decaying second moments of each gyro (rad²/s²), for the warm start.
         sc: (N_STATE,) scalars, see the S_* indices.
         buf: (W, 7) window of recent informative samples for the refinement: g1, g2 (rad/s), 1/σ.
-        stat: (2, 3, 3) sufficient statistics of the magnetometer-heading thesis term, see
-            ``pipeline.axis.moves``.
+        stat: (2, 12, 9) statistics of the thesis term for the moves, see ``pipeline.axis.moves``.
     """
 
     def __init__(self, n: int, window: int = 256) -> None:
@@ -344,6 +344,7 @@ def initialise(
     sc[S_MH_PSI] = 0.0
     sc[S_MH_W] = 0.0
     sc[S_MH_FIT_T] = 0.0
+    sc[S_MH_OBS] = 0.0
     # the estimate itself is kept: the next power iterations start from it, so after a re-initialisation
     # the axis comes back with the sign it had (continuity of the angle's sign)
     sc[S_SPREAD1] = principal_axis(p1, w, est[0].copy(), 30)
@@ -509,7 +510,7 @@ def axis_step(
         dt: s since the previous sample.
         r1, r2: (3, 3) q_earth_sensor of each sensor; rz: (3, 3) Rz(δ) of the angle stage. Used by
             HYBRID (``own_heading_loglik``).
-        stat: (2, 3, 3) move statistics; mag_heading: both magnetometers are recent, so R1, R2 share
+        stat: (2, 12, 9) move statistics; mag_heading: both magnetometers are recent, so R1, R2 share
             one heading reference and the sample feeds ``stat`` (``pipeline.axis.moves``).
     Returns the event bits (EV_*).
     """
