@@ -27,6 +27,8 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
+from pipeline.axis.sphere import rotate
+
 FloatArray = NDArray[np.float64]
 
 SEEL = 0
@@ -101,12 +103,8 @@ def own_heading_loglik(
 
     out[i] = −residual / (2σ²) with inv_two_var = 1/(2σ²) in s²/rad².
     """
-    u1x = r1[0, 0] * g1[0] + r1[0, 1] * g1[1] + r1[0, 2] * g1[2]
-    u1y = r1[1, 0] * g1[0] + r1[1, 1] * g1[1] + r1[1, 2] * g1[2]
-    u1z = r1[2, 0] * g1[0] + r1[2, 1] * g1[1] + r1[2, 2] * g1[2]
-    u2x = r2[0, 0] * g2[0] + r2[0, 1] * g2[1] + r2[0, 2] * g2[2]
-    u2y = r2[1, 0] * g2[0] + r2[1, 1] * g2[1] + r2[1, 2] * g2[2]
-    u2z = r2[2, 0] * g2[0] + r2[2, 1] * g2[1] + r2[2, 2] * g2[2]
+    u1x, u1y, u1z = rotate(r1, g1)
+    u2x, u2y, u2z = rotate(r2, g2)
     for i in range(p1.shape[0]):
         ax = r1[0, 0] * p1[i, 0] + r1[0, 1] * p1[i, 1] + r1[0, 2] * p1[i, 2]
         ay = r1[1, 0] * p1[i, 0] + r1[1, 1] * p1[i, 1] + r1[1, 2] * p1[i, 2]

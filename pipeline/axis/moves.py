@@ -42,6 +42,8 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
+from pipeline.axis.sphere import rotate
+
 FloatArray = NDArray[np.float64]
 
 
@@ -68,12 +70,8 @@ def accumulate(
     g1, g2 (3,) rad/s in their sensor frames; c ≥ 0 the sample's likelihood scale; forget in [0, 1].
     """
     # earth-frame rates u = R g; Rz(ψ) u2 = (0, 0, u2z) + cos ψ (u2x, u2y, 0) + sin ψ (−u2y, u2x, 0)
-    u1x = r1[0, 0] * g1[0] + r1[0, 1] * g1[1] + r1[0, 2] * g1[2]
-    u1y = r1[1, 0] * g1[0] + r1[1, 1] * g1[1] + r1[1, 2] * g1[2]
-    u1z = r1[2, 0] * g1[0] + r1[2, 1] * g1[1] + r1[2, 2] * g1[2]
-    u2x = r2[0, 0] * g2[0] + r2[0, 1] * g2[1] + r2[0, 2] * g2[2]
-    u2y = r2[1, 0] * g2[0] + r2[1, 1] * g2[1] + r2[1, 2] * g2[2]
-    u2z = r2[2, 0] * g2[0] + r2[2, 1] * g2[1] + r2[2, 2] * g2[2]
+    u1x, u1y, u1z = rotate(r1, g1)
+    u2x, u2y, u2z = rotate(r2, g2)
     # d1(ψ) = g1 − R1ᵀ Rz(ψ) u2 (sensor 1); d2(ψ) = g2 − R2ᵀ Rz(−ψ) u1 (sensor 2); tuples, not arrays:
     # this runs every sample
     v1 = (

@@ -16,6 +16,16 @@ FloatArray = NDArray[np.float64]
 
 
 @nb.njit(cache=True)
+def rotate(r: FloatArray, v: FloatArray) -> tuple[float, float, float]:
+    """r (3, 3) @ v (3,) as three floats (no allocation: for per-sample and per-particle loops)."""
+    return (
+        r[0, 0] * v[0] + r[0, 1] * v[1] + r[0, 2] * v[2],
+        r[1, 0] * v[0] + r[1, 1] * v[1] + r[1, 2] * v[2],
+        r[2, 0] * v[0] + r[2, 1] * v[1] + r[2, 2] * v[2],
+    )
+
+
+@nb.njit(cache=True)
 def normalize_rows(p: FloatArray) -> None:
     """Normalise every row of ``p`` (N, 3) in place; a zero row becomes (1, 0, 0)."""
     for i in range(p.shape[0]):
