@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import socket
 import time
+from typing import Any
 
+import anyio
 import numpy as np
 import pytest
 import viser
@@ -20,6 +22,17 @@ from app.services.viewer import CLOUD_M, LegScene, cloud_points, leg_pose, min_r
 finite = st.floats(-1.0, 1.0, allow_nan=False)
 vec3 = st.tuples(finite, finite, finite).map(np.array).filter(lambda v: np.linalg.norm(v) > 0.1)
 quat = st.tuples(finite, finite, finite, finite).map(np.array).filter(lambda q: np.linalg.norm(q) > 0.1)
+
+
+def _receive(ws: Any, timeout_s: float = 20.0) -> Any:
+    """The next message of a TestClient WebSocket, or TimeoutError: its own ``receive()`` waits for
+    ever, and a relay that never closes would hang the whole test run instead of failing this test."""
+
+    async def within() -> Any:
+        with anyio.fail_after(timeout_s):
+            return await ws._send_rx.receive()
+
+    return ws.portal.call(within)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -144,7 +157,7 @@ def test_proxy_serves_the_viser_page_and_socket_then_stops_with_the_session(clie
     with client.websocket_connect(
         f"/viser/{sid}", subprotocols=["viser-v0.0.1"], headers=dict(client.headers)
     ) as ws:
-        msg = ws.receive()
+        msg = _receive(ws)
     assert msg["type"] == "websocket.close" and msg["code"] == 1002, msg
     assert "Version mismatch" in msg["reason"]
     assert client.post(f"/api/sessions/{sid}/stop").status_code == 200
@@ -190,7 +203,7 @@ def test_the_3d_view_relay_ends_when_its_share_link_is_revoked(
         assert client.delete(f"/api/share-links/{link['id']}").status_code == 200
         deadline = time.monotonic() + 10
         while time.monotonic() < deadline:
-            msg = ws.receive()
+            msg = _receive(ws, max(0.1, deadline - time.monotonic()))
             if msg["type"] == "websocket.close":
                 break
         assert msg["type"] == "websocket.close" and msg["code"] == 4401, msg
