@@ -44,6 +44,26 @@ def test_axis_cost_is_the_summed_thesis_residual() -> None:
     assert math.isclose(axis_cost(stat, 1, *j2), direct[1], rel_tol=1e-10)
 
 
+def _hinge_sample(
+    rng: np.random.Generator,
+    j1: np.ndarray,
+    mount: Rotation,
+    r1: Rotation | None = None,
+    g1: np.ndarray | None = None,
+) -> tuple[Rotation, Rotation, np.ndarray, np.ndarray]:
+    """One sample of a perfect hinge about j1 (sensor-1 frame): sensor 1 at r1 (random if None) turning
+    at g1 (random if None), sensor 2 = r1 · flexion · mount, with the same body rate plus a hinge rate.
+    Returns r1, r2 (q_earth_sensor) and g1, g2 (rad/s, sensor frames)."""
+    if r1 is None:
+        r1 = Rotation.random(random_state=int(rng.integers(1 << 30)))
+    flex = Rotation.from_rotvec(rng.uniform(-2.0, 0.0) * j1)
+    r2 = r1 * flex * mount
+    if g1 is None:
+        g1 = rng.normal(size=3)
+    g2 = (flex * mount).inv().apply(g1) + rng.normal() * mount.inv().apply(j1)
+    return r1, r2, g1, g2
+
+
 def test_statistics_are_zero_at_the_true_hinge_axes() -> None:
     """A perfect hinge: the relative rate is parallel to the axis, so the true axes cost nothing."""
     rng = np.random.default_rng(5)
@@ -52,11 +72,7 @@ def test_statistics_are_zero_at_the_true_hinge_axes() -> None:
     j2 = mount.inv().apply(j1)
     stat = new_statistics()
     for _ in range(40):
-        r1 = Rotation.random(random_state=int(rng.integers(1 << 30)))
-        flex = Rotation.from_rotvec(rng.uniform(-2.0, 0.0) * j1)
-        r2 = r1 * flex * mount
-        g1 = rng.normal(size=3)
-        g2 = (flex * mount).inv().apply(g1) + rng.normal() * j2  # same body rate plus a hinge rate
+        r1, r2, g1, g2 = _hinge_sample(rng, j1, mount)
         accumulate(stat, r1.as_matrix(), r2.as_matrix(), g1, g2, 1.0, 0.01)
     refresh(stat, 0.0)
     assert axis_cost(stat, 0, *j1) < 1e-9 * axis_cost(stat, 0, 1.0, 0.0, 0.0)
@@ -69,15 +85,10 @@ def test_heading_offset_is_fitted_from_the_hinge() -> None:
     rng = np.random.default_rng(8)
     j1 = np.array([0.3, 0.9, 0.3]) / np.linalg.norm([0.3, 0.9, 0.3])
     mount = Rotation.random(random_state=9)
-    j2 = mount.inv().apply(j1)
     psi0 = math.radians(27.0)
     stat = new_statistics()
     for _ in range(200):
-        r1 = Rotation.random(random_state=int(rng.integers(1 << 30)))
-        flex = Rotation.from_rotvec(rng.uniform(-2.0, 0.0) * j1)
-        r2 = r1 * flex * mount
-        g1 = rng.normal(size=3)
-        g2 = (flex * mount).inv().apply(g1) + rng.normal() * j2
+        r1, r2, g1, g2 = _hinge_sample(rng, j1, mount)
         r2_seen = Rotation.from_euler("z", -psi0) * r2  # its filter's north is turned by −ψ₀
         accumulate(stat, r1.as_matrix(), r2_seen.as_matrix(), g1, g2, 1.0, 0.0)
     psi = fit_heading(stat, 1.0)
@@ -161,16 +172,14 @@ def test_heading_observability_separates_planar_from_rich_motion() -> None:
     rng = np.random.default_rng(11)
     mount = Rotation.random(random_state=12)
     j1 = np.array([1.0, 0.0, 0.0])
-    j2 = mount.inv().apply(j1)
     thigh = Rotation.random(random_state=13)
     for planar in (True, False):
         stat = new_statistics()
         for _ in range(300):
-            r1 = thigh if planar else Rotation.random(random_state=int(rng.integers(1 << 30)))
-            g1 = np.zeros(3) if planar else rng.normal(size=3)
-            flex = Rotation.from_rotvec(rng.uniform(-2.0, 0.0) * j1)
-            r2 = r1 * flex * mount
-            g2 = (flex * mount).inv().apply(g1) + rng.normal() * j2
+            if planar:
+                r1, r2, g1, g2 = _hinge_sample(rng, j1, mount, thigh, np.zeros(3))
+            else:
+                r1, r2, g1, g2 = _hinge_sample(rng, j1, mount)
             accumulate(stat, r1.as_matrix(), r2.as_matrix(), g1, g2, 1.0, 0.0)
         prior = 300.0 * 0.5**2
         obs = heading_observability(stat, fit_heading(stat, prior), prior)
