@@ -124,7 +124,7 @@ A_JF_ON = A_EA_T + 1  # 1 once the joint-row low-pass below holds a value
 A_JF = A_JF_ON + 1  # 2 × N_JCOL slots: the two stages of the joint-row low-pass
 N_ASTATE = A_JF + 2 * N_JCOL
 EV_JOINT = 10  # first joint-evidence column of the window rows
-SAME_AXIS_COS = math.cos(math.radians(10.0))  # an axis that did not slip is back within this
+SAME_AXIS_COS = math.cos(math.radians(30.0))  # an axis that did not slip is back within this
 
 # branch-evidence window (N_EV, 34): one row per EV_SPACING_S of motion: u1 = R1 g1, u2 = R2 g2 (rad/s,
 # each sensor's own earth frame) and q1 (wxyz). It is re-scored with the *current* axis and δ, so
@@ -776,14 +776,14 @@ def angle_step(
         # with the old mounting. Continue from the held angle for now, then (below) shift the zero
         # so the extended-knee minimum matches the one before the slip.
         st[A_ANCHOR_PENDING] = 0.0
-        # usually one sensor slipped and the other kept its axis: that one's axis (back within 10°
-        # of its pre-slip line) tells whether the re-found pair has the opposite sign, which would
-        # mirror the angle; if both are back with opposite signs, nothing is known and f stays
+        # usually one sensor slipped and the other kept its axis: that one's axis, the one nearer
+        # its pre-slip line, tells whether the re-found pair has the opposite sign, which would
+        # mirror the angle. Only its line must be roughly back (a just re-converged cloud can still
+        # be 15° off); a slipped sensor's new axis matches its old line that well by chance only
         c1, c2 = _axes_agreement(st, A_PRE_J1, j1, j2s)
         # a zero snapshot (no converged axis then) gives c = 0: no evidence
-        same1 = abs(c1) > SAME_AXIS_COS
-        same2 = abs(c2) > SAME_AXIS_COS
-        if (same1 and c1 < 0.0 and not (same2 and c2 > 0.0)) or (same2 and c2 < 0.0 and not same1):
+        kept = c1 if abs(c1) >= abs(c2) else c2
+        if kept < -SAME_AXIS_COS:
             f = -f
             st[A_FLEX] = f
         # start from the held angle; the window below then matches the extended-knee minimum
@@ -804,7 +804,9 @@ def angle_step(
             st[A_ANCHOR] += shift
             target += shift
             events |= EV_BRANCH
-    if events or st[A_ALPHA_INIT] == 0.0:
+    if (events and st[A_ANCHOR_PENDING] == 0.0) or st[A_ALPHA_INIT] == 0.0:
+        # (while re-converging after a slip the held angle stays: a branch or sign change of the
+        # unknown new axis is no reason to jump to its meaningless eq.-3.9 angle)
         st[A_ALPHA] = target
         st[A_ALPHA_INIT] = 1.0
     else:

@@ -303,9 +303,9 @@ class KneePipeline:
         q2 = self._filters[1].update(sample.gyr2, sample.acc2, sample.mag2, dt_o)
         out = self._run(
             np.array([sample.t]),
-            np.asarray(sample.gyr1, dtype=np.float64).reshape(1, 3),
+            (np.asarray(sample.gyr1, dtype=np.float64) - self._filters[0].bias).reshape(1, 3),
             np.asarray(sample.acc1, dtype=np.float64).reshape(1, 3),
-            np.asarray(sample.gyr2, dtype=np.float64).reshape(1, 3),
+            (np.asarray(sample.gyr2, dtype=np.float64) - self._filters[1].bias).reshape(1, 3),
             np.asarray(sample.acc2, dtype=np.float64).reshape(1, 3),
             q1.reshape(1, 4),
             q2.reshape(1, 4),
@@ -442,7 +442,11 @@ class KneePipeline:
             )
         else:
             mag = np.zeros(n)
-        out = self._run(rec.t, rec.gyr1, rec.acc1, rec.gyr2, rec.acc2, q1, q2, mag)
+        # the axis and angle stages see the rates the orientation filters integrate: minus their gyro
+        # bias estimates (a bias of 0.5-1°/s tilts the axis a gyro sees by about bias / rate)
+        g1 = rec.gyr1 - self._filters[0].batch_bias
+        g2 = rec.gyr2 - self._filters[1].batch_bias
+        out = self._run(rec.t, g1, rec.acc1, g2, rec.acc2, q1, q2, mag)
         self._prev_t = float(rec.t[-1])
         self._last_q = (q1[-1].copy(), q2[-1].copy())
         return Result(

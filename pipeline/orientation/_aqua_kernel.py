@@ -177,6 +177,7 @@ def aqua_run(
     s: NDArray[np.float64],
     out_q: NDArray[np.float64],
     out_dist: NDArray[np.bool_],
+    out_bias: NDArray[np.float64],
 ) -> int:
     """Run AQUA over a block of samples, updating ``s`` in place.
 
@@ -189,7 +190,8 @@ def aqua_run(
         mag: (N, 3) sensor frame, a NaN row means no new sample; or shape (0, 3) for none at all.
         dt: (N,) s, > 0.
         c: (N_COEFF,) coefficients; s: (N_STATE,) state (modified).
-        out_q: (N, 4) q_earth_sensor after each sample; out_dist: (N,) mag_disturbed after each sample.
+        out_q: (N, 4) q_earth_sensor after each sample; out_dist: (N,) mag_disturbed after each sample;
+        out_bias: (N, 3) rad/s, the gyroscope bias estimate after each sample.
     """
     n = gyr.shape[0]
     has_mag = mag.shape[0] == n
@@ -242,6 +244,8 @@ def aqua_run(
                 s[S_ACC_E_LP + 2] = an  # the first sample defines "up"
             for k in range(4):
                 out_q[i, k] = s[S_Q + k]
+            for k in range(3):
+                out_bias[i, k] = s[S_BIAS + k]
             out_dist[i] = s[S_MAG_DIST] != 0.0
             continue
 
@@ -370,6 +374,8 @@ def aqua_run(
         s[S_Q + 3] = qz / qn
         for k in range(4):
             out_q[i, k] = s[S_Q + k]
+        for k in range(3):
+            out_bias[i, k] = s[S_BIAS + k]
         out_dist[i] = s[S_MAG_DIST] != 0.0
     return -1
 

@@ -208,6 +208,8 @@ class AquaFilter:
         self._d1 = np.zeros(1)
         self._q1 = np.zeros((1, 4))
         self._dist1 = np.zeros(1, dtype=np.bool_)
+        self._b1 = np.zeros((1, 3))
+        self._batch_bias = np.zeros((0, 3))
         self._no_mag = np.zeros((0, 3))
         self.reset()
 
@@ -245,6 +247,11 @@ class AquaFilter:
         """(3,) rad/s current gyroscope bias estimate, sensor frame."""
         return self._s[kern.S_BIAS : kern.S_BIAS + 3].copy()
 
+    @property
+    def batch_bias(self) -> FloatArray:
+        """(N, 3) rad/s, the bias estimate after each sample of the last ``update_batch``."""
+        return self._batch_bias
+
     def update(self, gyr: ArrayLike, acc: ArrayLike, mag: ArrayLike | None, dt: float) -> FloatArray:
         """One sample: gyr (3,) rad/s, acc (3,) m/s², mag (3,) or None, dt s; returns (4,) q_earth_sensor.
 
@@ -260,7 +267,9 @@ class AquaFilter:
             self._a1[0] = check_vec3(acc, "acc")
             self._m1[0] = np.nan if mag is None else check_mag3(mag)
         self._d1[0] = dt if isinstance(dt, float) else check_dt(dt)
-        bad = kern.aqua_run(self._g1, self._a1, self._m1, self._d1, self._c, self._s, self._q1, self._dist1)
+        bad = kern.aqua_run(
+            self._g1, self._a1, self._m1, self._d1, self._c, self._s, self._q1, self._dist1, self._b1
+        )
         if bad >= 0:
             # rejected before any state change: find out which input was wrong for the message
             check_vec3(gyr, "gyr")
@@ -285,7 +294,9 @@ class AquaFilter:
         g, a, m, d = check_batch(gyr, acc, mag, dt)
         out = np.empty((g.shape[0], 4))
         dist = np.empty(g.shape[0], dtype=np.bool_)
-        bad = kern.aqua_run(g, a, self._no_mag if m is None else m, d, self._c, self._s, out, dist)
+        bias = np.empty((g.shape[0], 3))
+        bad = kern.aqua_run(g, a, self._no_mag if m is None else m, d, self._c, self._s, out, dist, bias)
         if bad >= 0:  # check_batch already rejects what the kernel rejects
             raise OrientationInputError(f"invalid input in row {bad}")
+        self._batch_bias = bias
         return out, dist

@@ -42,6 +42,16 @@ class OrientationFilter(Protocol):
         """True when the last step rejected the magnetometer as disturbed."""
         ...
 
+    @property
+    def bias(self) -> FloatArray:
+        """(3,) rad/s, the current gyroscope bias estimate, sensor frame (zeros if none is estimated)."""
+        ...
+
+    @property
+    def batch_bias(self) -> FloatArray:
+        """(N, 3) rad/s, the bias estimate after each sample of the last ``update_batch`` call."""
+        ...
+
     def reset(self) -> None:
         """Forget all state; the next sample initialises the filter again."""
         ...

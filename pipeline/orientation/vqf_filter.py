@@ -96,6 +96,7 @@ class VqfFilter:
             magDistRejectionEnabled=p.mag_dist_rejection,
         )
         self._buf = np.zeros((3, 3))  # rows: gyr, acc, mag of the online sample
+        self._batch_bias = np.zeros((0, 3))
         self._initialized = False
 
     def reset(self) -> None:
@@ -126,6 +127,11 @@ class VqfFilter:
         """(3,) rad/s, VQF's gyroscope bias estimate, sensor frame."""
         b, _sigma = self._vqf.getBiasEstimate()
         return np.asarray(b, dtype=np.float64)
+
+    @property
+    def batch_bias(self) -> FloatArray:
+        """(N, 3) rad/s, VQF's bias estimate after each sample of the last ``update_batch``."""
+        return self._batch_bias
 
     def update(self, gyr: ArrayLike, acc: ArrayLike, mag: ArrayLike | None, dt: float) -> FloatArray:
         """One sample: gyr (3,) rad/s, acc (3,) m/s², mag (3,) or None, dt s (validated, not used).
@@ -161,9 +167,11 @@ class VqfFilter:
         """N samples; NaN magnetometer rows are passed as zeros (ignored by VQF). Returns (N, 4)."""
         g, a, m, _d = check_batch(gyr, acc, mag, dt)
         if g.shape[0] == 0:
+            self._batch_bias = np.zeros((0, 3))
             return np.empty((0, 4))
         m0 = np.zeros_like(g) if m is None else np.where(np.isnan(m), 0.0, m)
         out = self._vqf.updateBatch(g, a, np.ascontiguousarray(m0))
+        self._batch_bias = np.asarray(out["bias"], dtype=np.float64)
         if np.any(a != 0.0):
             self._initialized = True
         return np.asarray(out["quat9D"], dtype=np.float64)

@@ -304,15 +304,17 @@ def test_online_equals_batch(name: str, with_mag: bool) -> None:
     mag = _mag_with_gaps(m, rng) if with_mag else None
     dt = m.dt * rng.uniform(0.8, 1.2, size=m.dt.shape)  # irregular steps
     online = make_orientation_filter(name, rate_hz=100.0)
-    q_online = np.array(
-        [
-            online.update(m.gyr[k], m.acc[k], None if mag is None or np.isnan(mag[k, 0]) else mag[k], dt[k])
-            for k in range(len(dt))
-        ]
-    )
+    q_online = np.empty((len(dt), 4))
+    b_online = np.empty((len(dt), 3))
+    for k in range(len(dt)):
+        q_online[k] = online.update(
+            m.gyr[k], m.acc[k], None if mag is None or np.isnan(mag[k, 0]) else mag[k], dt[k]
+        )
+        b_online[k] = online.bias
     batch = make_orientation_filter(name, rate_hz=100.0)
     q_batch = batch.update_batch(m.gyr, m.acc, mag, dt)
     np.testing.assert_array_equal(q_online, q_batch)
+    np.testing.assert_array_equal(b_online, batch.batch_bias)  # what the pipeline subtracts, row by row
     assert online.mag_disturbed == batch.mag_disturbed
     # chunked batches continue the same state
     chunked = make_orientation_filter(name, rate_hz=100.0)
@@ -321,6 +323,22 @@ def test_online_equals_batch(name: str, with_mag: bool) -> None:
         for s in (slice(0, 1), slice(1, 333), slice(333, None))
     ]
     np.testing.assert_array_equal(np.concatenate(parts), q_batch)
+
+
+@pytest.mark.parametrize("name", FILTER_NAMES)
+def test_bias_estimate_of_a_still_sensor(name: str) -> None:
+    """A still sensor reads its gyroscope bias; both filters estimate it (the pipeline subtracts it)."""
+    bias = np.array([0.012, -0.008, 0.015])  # rad/s, 0.5-0.9 °/s: a typical MEMS gyro
+    n = 600
+    rng = np.random.default_rng(4)
+    gyr = bias + rng.normal(0.0, 0.002, (n, 3))
+    acc = np.array([0.0, 0.0, 9.81]) + rng.normal(0.0, 0.02, (n, 3))
+    f = make_orientation_filter(name, rate_hz=100.0)
+    f.update_batch(gyr, acc, None, 0.01)
+    assert f.batch_bias.shape == (n, 3)
+    np.testing.assert_allclose(f.batch_bias[0], 0.0, atol=1e-3)  # nothing known at the start
+    np.testing.assert_allclose(f.batch_bias[-1], bias, atol=0.002)
+    np.testing.assert_allclose(f.bias, f.batch_bias[-1])
 
 
 @pytest.mark.parametrize("name", FILTER_NAMES)
