@@ -779,7 +779,8 @@ def angle_step(
         # usually one sensor slipped and the other kept its axis: that one's axis, the one nearer
         # its pre-slip line, tells whether the re-found pair has the opposite sign, which would
         # mirror the angle. Only its line must be roughly back (a just re-converged cloud can still
-        # be 15° off); a slipped sensor's new axis matches its old line that well by chance only
+        # be 15° off); a slipped sensor's new, random axis is that near its old line in 13% of slips,
+        # and then the unslipped axis, nearer still, usually decides
         c1, c2 = _axes_agreement(st, A_PRE_J1, j1, j2s)
         # a zero snapshot (no converged axis then) gives c = 0: no evidence
         kept = c1 if abs(c1) >= abs(c2) else c2

@@ -58,6 +58,28 @@ def new_statistics() -> FloatArray:
     return np.zeros((2, N_ROWS, 9))
 
 
+@nb.njit(cache=True, inline="always")
+def _rate_terms(
+    g: FloatArray, r: FloatArray, ux: float, uy: float, uz: float, turn: float
+) -> tuple[float, float, float, float, float, float, float, float, float]:
+    """Coefficients of g − Rᵀ Rz(turn·ψ) u in (1, cos ψ, sin ψ), three each; turn = ±1.
+
+    With Rz(ψ) u = (0, 0, uz) + cos ψ (ux, uy, 0) + sin ψ (−uy, ux, 0). A tuple, not an array: this
+    runs every sample.
+    """
+    return (
+        g[0] - r[2, 0] * uz,
+        g[1] - r[2, 1] * uz,
+        g[2] - r[2, 2] * uz,
+        -(r[0, 0] * ux + r[1, 0] * uy),
+        -(r[0, 1] * ux + r[1, 1] * uy),
+        -(r[0, 2] * ux + r[1, 2] * uy),
+        turn * (r[0, 0] * uy - r[1, 0] * ux),
+        turn * (r[0, 1] * uy - r[1, 1] * ux),
+        turn * (r[0, 2] * uy - r[1, 2] * ux),
+    )
+
+
 @nb.njit(cache=True)
 def accumulate(
     stat: FloatArray, r1: FloatArray, r2: FloatArray, g1: FloatArray, g2: FloatArray, c: float, forget: float
@@ -72,30 +94,9 @@ def accumulate(
     # earth-frame rates u = R g; Rz(ψ) u2 = (0, 0, u2z) + cos ψ (u2x, u2y, 0) + sin ψ (−u2y, u2x, 0)
     u1x, u1y, u1z = rotate(r1, g1)
     u2x, u2y, u2z = rotate(r2, g2)
-    # d1(ψ) = g1 − R1ᵀ Rz(ψ) u2 (sensor 1); d2(ψ) = g2 − R2ᵀ Rz(−ψ) u1 (sensor 2); tuples, not arrays:
-    # this runs every sample
-    v1 = (
-        g1[0] - r1[2, 0] * u2z,
-        g1[1] - r1[2, 1] * u2z,
-        g1[2] - r1[2, 2] * u2z,
-        -(r1[0, 0] * u2x + r1[1, 0] * u2y),
-        -(r1[0, 1] * u2x + r1[1, 1] * u2y),
-        -(r1[0, 2] * u2x + r1[1, 2] * u2y),
-        r1[0, 0] * u2y - r1[1, 0] * u2x,
-        r1[0, 1] * u2y - r1[1, 1] * u2x,
-        r1[0, 2] * u2y - r1[1, 2] * u2x,
-    )
-    v2 = (
-        g2[0] - r2[2, 0] * u1z,
-        g2[1] - r2[2, 1] * u1z,
-        g2[2] - r2[2, 2] * u1z,
-        -(r2[0, 0] * u1x + r2[1, 0] * u1y),
-        -(r2[0, 1] * u1x + r2[1, 1] * u1y),
-        -(r2[0, 2] * u1x + r2[1, 2] * u1y),
-        r2[1, 0] * u1x - r2[0, 0] * u1y,
-        r2[1, 1] * u1x - r2[0, 1] * u1y,
-        r2[1, 2] * u1x - r2[0, 2] * u1y,
-    )
+    # d1(ψ) = g1 − R1ᵀ Rz(ψ) u2 (sensor 1); d2(ψ) = g2 − R2ᵀ Rz(−ψ) u1 (sensor 2)
+    v1 = _rate_terms(g1, r1, u2x, u2y, u2z, 1.0)
+    v2 = _rate_terms(g2, r2, u1x, u1y, u1z, -1.0)
     keep = 1.0 - forget
     for a in range(9):
         for b in range(9):
