@@ -279,7 +279,7 @@ class KneePipeline:
         ]
         self._ax = AxisState(axis.n_particles, axis.refine_window)
         ax = self._ax
-        initialise(ax.p1, ax.p2, ax.logw, ax.w, ax.est, ax.sc, ax.stat, self._rng)
+        initialise(ax.p1, ax.p2, ax.logw, ax.w, ax.est, ax.sc, ax.stat, ax.rel, ax.hd, self._rng)
         self._kst, self._zq, self._ev = new_angle_state()
         self._rst = new_rom_state()
         self._prev_t: float | None = None
@@ -330,7 +330,7 @@ class KneePipeline:
     def reset_axis(self) -> None:
         """Forget the knee axis (a sensor was re-strapped); the filter re-converges from nothing."""
         ax = self._ax
-        initialise(ax.p1, ax.p2, ax.logw, ax.w, ax.est, ax.sc, ax.stat, self._rng)
+        initialise(ax.p1, ax.p2, ax.logw, ax.w, ax.est, ax.sc, ax.stat, ax.rel, ax.hd, self._rng)
         ax.sc[S_REINITS] += 1.0
 
     def particle_cloud(self, max_count: int = 256) -> ParticleCloud:
@@ -379,7 +379,7 @@ class KneePipeline:
         out = np.empty((t.shape[0], N_OUT))
         run_block(
             self._acfg, ax.sc, ax.p1, ax.p2, ax.logw, ax.w, ax.ll, ax.anc, ax.tmp1, ax.tmp2, ax.est,
-            ax.m1, ax.m2, ax.dir1, ax.dir2, ax.buf, ax.stat, self._kcfg, self._kst, self._zq, self._ev,
+            ax.m1, ax.m2, ax.dir1, ax.dir2, ax.buf, ax.stat, ax.rel, ax.hd, self._kcfg, self._kst, self._zq, self._ev,
             self._rcfg, self._rst,
             np.ascontiguousarray(t), np.ascontiguousarray(g1), np.ascontiguousarray(a1),
             np.ascontiguousarray(g2), np.ascontiguousarray(a2), np.ascontiguousarray(q1),

@@ -42,6 +42,7 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
+from pipeline.axis.relative import relative_cost
 from pipeline.axis.sphere import rotate
 
 FloatArray = NDArray[np.float64]
@@ -206,22 +207,28 @@ def axis_cost(stat: FloatArray, n: int, x: float, y: float, z: float) -> float:
 
 @nb.njit(cache=True)
 def metropolis_correct(
-    stat: FloatArray, p1: FloatArray, p2: FloatArray, o1: FloatArray, o2: FloatArray, rng: np.random.Generator
-) -> int:
+    stat: FloatArray, p1: FloatArray, p2: FloatArray, o1: FloatArray, o2: FloatArray, rng: np.random.Generator,
+    use_stat: bool, rel: FloatArray, rel_scale: float,
+) -> int:  # fmt: skip
     """Accept each moved particle (p1ᵢ, p2ᵢ) from its parent (o1ᵢ, o2ᵢ) with probability
     min(1, exp(cost(parent) − cost(moved))); a rejected one goes back to its parent.
 
-    The roughening kernel (Gaussian jitter, renormalised) is symmetric to first order, so this is
-    the Metropolis rule for the target exp(−cost). All arrays (N, 3), unit rows. Returns the number accepted.
+    cost = the thesis term at the magnetometers' heading (``axis_cost``, if ``use_stat``) plus
+    ``rel_scale`` times the relative-orientation misfit (``pipeline.axis.relative.relative_cost``,
+    if rel_scale > 0). The roughening kernel (Gaussian jitter, renormalised) is symmetric to first
+    order, so this is the Metropolis rule for the target exp(−cost). All arrays (N, 3), unit rows.
+    Returns the number accepted.
     """
     accepted = 0
     for i in range(p1.shape[0]):
-        old = axis_cost(stat, 0, o1[i, 0], o1[i, 1], o1[i, 2]) + axis_cost(
-            stat, 1, o2[i, 0], o2[i, 1], o2[i, 2]
-        )
-        new = axis_cost(stat, 0, p1[i, 0], p1[i, 1], p1[i, 2]) + axis_cost(
-            stat, 1, p2[i, 0], p2[i, 1], p2[i, 2]
-        )
+        old = 0.0
+        new = 0.0
+        if use_stat:
+            old += axis_cost(stat, 0, o1[i, 0], o1[i, 1], o1[i, 2]) + axis_cost(stat, 1, o2[i, 0], o2[i, 1], o2[i, 2])
+            new += axis_cost(stat, 0, p1[i, 0], p1[i, 1], p1[i, 2]) + axis_cost(stat, 1, p2[i, 0], p2[i, 1], p2[i, 2])
+        if rel_scale > 0.0:
+            old += rel_scale * relative_cost(rel, o1[i], o2[i])
+            new += rel_scale * relative_cost(rel, p1[i], p2[i])
         if new <= old or rng.random() < math.exp(old - new):
             accepted += 1
         else:

@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pipeline.axis.model import (
+    HYBRID,
     MODEL_NAMES,
     SEEL,
     THESIS,
@@ -45,6 +46,14 @@ from pipeline.axis.moves import (
     metropolis_correct,
     new_statistics,
     refresh,
+)
+from pipeline.axis.relative import (
+    accumulate_relative,
+    fit_relative,
+    new_relative,
+    orientation_loglik,
+    profile_headings,
+    relative_cost,
 )
 from pipeline.axis.refine import B_G1, B_G2, B_W, refine_seel, seel_window_cost
 from pipeline.axis.resampling import RESAMPLING_SCHEMES, effective_sample_size, resample
@@ -96,7 +105,13 @@ C_MH_FIT_S = 38
 C_MH_PRIOR = 39
 C_MH_GATE = 40
 C_MH_OBS_MIN = 41
-N_CFG = 42
+C_ORI_W = 42
+C_ORI_SIGMA = 43
+C_ORI_TAU = 44
+C_ORI_EVERY = 45
+C_ORI_MIN_VAR = 46
+C_ORI_OFFER_VAR = 47
+N_CFG = 48
 
 # --- indices into the float64 scalar state array ---
 S_T_MOTION = 0  # s of informative motion since (re)initialisation
@@ -125,7 +140,10 @@ S_MH_PSI = 22  # fitted heading offset of sensor 2's magnetic heading against se
 S_MH_W = 23  # total likelihood scale in the statistics (same forgetting), s²/rad²
 S_MH_FIT_T = 24  # motion time of the last heading fit, s
 S_MH_OBS = 25  # heading observability at the last fit (pipeline.axis.moves.heading_observability)
-N_STATE = 26
+S_ORI_SINCE = 26  # informative samples since the particles' heading offsets were last profiled
+S_ORI_VAR = 27  # variety (1 − σ₂) of the last relative-orientation fit (pipeline.axis.relative.fit_relative)
+S_ORI_MOVES = 28  # moves to the relative-orientation fit (diagnostic)
+N_STATE = 29
 
 # --- event bits returned by axis_step ---
 EV_REINIT = 1
@@ -208,6 +226,21 @@ class AxisParams:
     # axis itself, so it becomes a weak prior, ramping in from this dominance to 1
     planar_dominance: float = 0.95
     planar_gain: float = 2.0
+    # model "hybrid": the hinge in the relative orientation, R1 j1 = Rz(ψ) R2 j2 with one heading
+    # offset ψ per particle over the last orientation_memory_s of motion (pipeline.axis.relative).
+    # σ is the angle between the two views of the axis that soft tissue, off-axis knee motion and
+    # orientation error leave (a few degrees), widened for their correlation over a second or two;
+    # weight 0 turns the term off
+    orientation_weight: float = 1.0
+    orientation_sigma_deg: float = 10.0
+    orientation_memory_s: float = 20.0
+    orientation_every: int = 5  # informative samples between profiling the heading offsets
+    # the relative-orientation fit over all data so far (fit_relative) is offered to the cloud, and
+    # judges the window refinements, once the knee has turned enough for it: 1 − σ₂ ≈ half the
+    # variance of the flexion angle in rad², 0.02 ≈ 11° of standard deviation
+    orientation_min_variety: float = 0.02
+    # the fit is offered to the cloud from this variety on (≈ 6°): a proposal, the data decide
+    orientation_offer_variety: float = 0.005
 
     def __post_init__(self) -> None:
         if self.n_particles < 10:
@@ -265,6 +298,12 @@ class AxisParams:
         c[C_MH_PRIOR] = self.mh_prior_rate_rad_s
         c[C_MH_GATE] = math.radians(self.mh_heading_gate_deg)
         c[C_MH_OBS_MIN] = self.mh_min_observability
+        c[C_ORI_W] = self.orientation_weight
+        c[C_ORI_SIGMA] = math.radians(self.orientation_sigma_deg)
+        c[C_ORI_TAU] = self.orientation_memory_s
+        c[C_ORI_EVERY] = self.orientation_every
+        c[C_ORI_MIN_VAR] = self.orientation_min_variety
+        c[C_ORI_OFFER_VAR] = self.orientation_offer_variety
         return c
 
 
@@ -279,6 +318,8 @@ class AxisState:
         sc: (N_STATE,) scalars, see the S_* indices.
         buf: (W, 7) window of recent informative samples for the refinement: g1, g2 (rad/s), 1/σ.
         stat: (2, 12, 9) statistics of the thesis term for the moves, see ``pipeline.axis.moves``.
+        rel: (4, 3, 3) relative-orientation statistics; hd: (N, 3) each particle's heading offset
+            (cos ψ, sin ψ) and fit, see ``pipeline.axis.relative``.
     """
 
     def __init__(self, n: int, window: int = 256) -> None:
@@ -298,6 +339,9 @@ class AxisState:
         self.dir2 = np.zeros(3)
         self.sc = np.zeros(N_STATE)
         self.stat = new_statistics()
+        self.rel = new_relative()
+        self.hd = np.zeros((n, 3))
+        self.hd[:, 0] = 1.0
         self.sc[S_SPREAD1] = self.sc[S_SPREAD2] = math.pi / 2
         self.sc[S_BUF_T] = -1e300
 
@@ -321,7 +365,7 @@ def normalise_weights(logw: FloatArray, w: FloatArray) -> None:
 @nb.njit(cache=True)
 def initialise(
     p1: FloatArray, p2: FloatArray, logw: FloatArray, w: FloatArray, est: FloatArray, sc: FloatArray,
-    stat: FloatArray, rng: np.random.Generator,
+    stat: FloatArray, rel: FloatArray, hd: FloatArray, rng: np.random.Generator,
 ) -> None:  # fmt: skip
     """Uniform prior on both spheres; forgets the cloud and the move statistics, keeps the sign of
     the previous estimate."""
@@ -341,6 +385,10 @@ def initialise(
     sc[S_SINCE_GN] = 0.0
     sc[S_BUF_T] = -1e300
     stat[:, :, :] = 0.0  # from before a slip as well
+    rel[:, :, :] = 0.0  # the relative orientation changes with a slipped sensor
+    profile_headings(rel, p1, p2, hd)
+    sc[S_ORI_SINCE] = 0.0
+    sc[S_ORI_VAR] = 0.0
     sc[S_MH_PSI] = 0.0
     sc[S_MH_W] = 0.0
     sc[S_MH_FIT_T] = 0.0
@@ -372,23 +420,30 @@ def _update_moment(m: FloatArray, g: FloatArray, a: float) -> None:
 def _move_to(
     cfg: FloatArray, sc: FloatArray, p1: FloatArray, p2: FloatArray, logw: FloatArray, w: FloatArray,
     j1: FloatArray, j2: FloatArray, rng: np.random.Generator, at_top: bool,
-    est: FloatArray, stat: FloatArray, use_moves: bool,
+    est: FloatArray, stat: FloatArray, use_moves: bool, rel: FloatArray, rel_scale: float,
 ) -> bool:  # fmt: skip
     """Move the lightest particles next to (j1, j2) (resample-move), at the weight of the heaviest
     (``at_top``) or of the median particle (the data that follow decide whether they win).
 
-    With the move statistics in use (``use_moves``), (j1, j2) must explain all data so far at least
-    as well as the estimate ``est`` (2, 3): the window refinements fit Seel's heading-free residual
-    over the last seconds, which soft tissue can bend to a wrong minimum. Returns whether it moved.
+    With the move statistics in use (``use_moves``), or the relative-orientation statistics once the
+    knee has turned enough for them (``rel_scale`` > 0 and the last fit's variety), (j1, j2) must
+    explain all data so far at least as well as the estimate ``est`` (2, 3): the window refinements
+    fit Seel's heading-free residual over the last seconds, which soft tissue can bend to a wrong
+    minimum. Returns whether it moved.
     """
+    here = 0.0
+    there = 0.0
     if use_moves:
         refresh(stat, 0.0)
-        here = axis_cost(stat, 0, est[0, 0], est[0, 1], est[0, 2]) + axis_cost(
+        here += axis_cost(stat, 0, est[0, 0], est[0, 1], est[0, 2]) + axis_cost(
             stat, 1, est[1, 0], est[1, 1], est[1, 2]
         )
-        there = axis_cost(stat, 0, j1[0], j1[1], j1[2]) + axis_cost(stat, 1, j2[0], j2[1], j2[2])
-        if there > here:
-            return False
+        there += axis_cost(stat, 0, j1[0], j1[1], j1[2]) + axis_cost(stat, 1, j2[0], j2[1], j2[2])
+    if rel_scale > 0.0 and sc[S_ORI_VAR] > cfg[C_ORI_MIN_VAR]:
+        here += rel_scale * relative_cost(rel, est[0], est[1])
+        there += rel_scale * relative_cost(rel, j1, j2)
+    if there > here:
+        return False
     n_move = int(cfg[C_GN_FRAC] * p1.shape[0])
     order = np.argsort(w)
     spread = max(sc[S_SPREAD1], sc[S_SPREAD2])
@@ -405,13 +460,43 @@ def _move_to(
 
 
 @nb.njit(cache=True)
+def _relative_move(
+    cfg: FloatArray, sc: FloatArray, p1: FloatArray, p2: FloatArray, logw: FloatArray, w: FloatArray,
+    est: FloatArray, rng: np.random.Generator, stat: FloatArray, use_moves: bool, rel: FloatArray,
+    rel_scale: float, gain: float, min_gap: float,
+) -> bool:  # fmt: skip
+    """Fit the relative orientations (``fit_relative``); move particles to the fit if the knee has
+    turned enough, the fit is more than ``min_gap`` (rad) from the estimate and its misfit is below
+    ``gain`` times the estimate's (all data so far). Returns whether it moved."""
+    if rel_scale <= 0.0:
+        return False
+    c1 = np.empty(3)
+    c2 = np.empty(3)
+    sc[S_ORI_VAR] = fit_relative(rel, c1, c2)
+    if sc[S_ORI_VAR] <= cfg[C_ORI_OFFER_VAR]:
+        return False
+    if max(_axis_gap(c1, est[0]), _axis_gap(c2, est[1])) <= min_gap:
+        return False
+    if not relative_cost(rel, c1, c2) < gain * relative_cost(rel, est[0], est[1]):
+        return False
+    if _move_to(cfg, sc, p1, p2, logw, w, c1, c2, rng, True, est, stat, use_moves, rel, rel_scale):
+        sc[S_ORI_MOVES] += 1.0
+        return True
+    return False
+
+
+@nb.njit(cache=True)
 def _refine_move(
     cfg: FloatArray, sc: FloatArray, p1: FloatArray, p2: FloatArray, logw: FloatArray, w: FloatArray,
     est: FloatArray, m1: FloatArray, m2: FloatArray, dir1: FloatArray, dir2: FloatArray,
     buf: FloatArray, rng: np.random.Generator, stat: FloatArray, use_moves: bool,
+    rel: FloatArray, rel_scale: float,
 ) -> bool:  # fmt: skip
-    """While searching: refine from the estimate and from the dominant gyro directions; move
-    particles if it explains the window better."""
+    """While searching: offer the relative-orientation fit if it explains all data so far better;
+    else refine from the estimate and from the dominant gyro directions, and move particles if that
+    explains the window better."""
+    if _relative_move(cfg, sc, p1, p2, logw, w, est, rng, stat, use_moves, rel, rel_scale, 0.95, 0.0):
+        return True
     n = int(sc[S_BUF_N])
     best1 = est[0].copy()
     best2 = est[1].copy()
@@ -424,8 +509,9 @@ def _refine_move(
         # axes themselves, so offer them unrefined and leave the rest to the filter
         if seel_window_cost(buf, n, dir1, dir2) < 0.95 * current:
             return _move_to(
-                cfg, sc, p1, p2, logw, w, dir1.copy(), dir2.copy(), rng, True, est, stat, use_moves
-            )
+                cfg, sc, p1, p2, logw, w, dir1.copy(), dir2.copy(), rng, True, est, stat, use_moves,
+                rel, rel_scale,
+            )  # fmt: skip
         return False
     best = refine_seel(buf, n, best1, best2, int(cfg[C_GN_ITERS]))
     if dom1 > 0.0 and dom2 > 0.0:
@@ -436,7 +522,7 @@ def _refine_move(
             best, best1, best2 = cost, c1, c2
     if not best < 0.95 * current:
         return False
-    return _move_to(cfg, sc, p1, p2, logw, w, best1, best2, rng, True, est, stat, use_moves)
+    return _move_to(cfg, sc, p1, p2, logw, w, best1, best2, rng, True, est, stat, use_moves, rel, rel_scale)
 
 
 @nb.njit(cache=True)
@@ -451,13 +537,21 @@ def _escape_check(
     cfg: FloatArray, sc: FloatArray, p1: FloatArray, p2: FloatArray, logw: FloatArray, w: FloatArray,
     est: FloatArray, m1: FloatArray, m2: FloatArray, dir1: FloatArray, dir2: FloatArray,
     buf: FloatArray, rng: np.random.Generator, stat: FloatArray, use_moves: bool,
+    rel: FloatArray, rel_scale: float,
 ) -> bool:  # fmt: skip
     """After convergence: is there a clearly better, distinct minimum of the window than the estimate?
+
+    First the relative-orientation fit over all data so far, if it is distinct from the estimate and
+    explains those data clearly better; then Seel's residual on the window:
 
     Starts from the dominant gyro directions and one random pair; the estimate's own cost on the
     window is the yardstick (not its local refinement: the window optimum near the estimate follows
     the window's noise, and the cloud's long memory is the better estimate there).
     """
+    gain, far = cfg[C_GN_CHECK_GAIN], cfg[C_GN_CHECK_MIN_DEG]
+    if _relative_move(cfg, sc, p1, p2, logw, w, est, rng, stat, use_moves, rel, rel_scale, gain, far):
+        sc[S_CHECKS] += 1.0
+        return True
     n = int(sc[S_BUF_N])
     current = seel_window_cost(buf, n, est[0], est[1])
     iters = int(cfg[C_GN_ITERS]) + 4
@@ -485,7 +579,7 @@ def _escape_check(
             b1[:] = c1
             b2[:] = c2
             found = True
-    if found and _move_to(cfg, sc, p1, p2, logw, w, b1, b2, rng, False, est, stat, use_moves):
+    if found and _move_to(cfg, sc, p1, p2, logw, w, b1, b2, rng, False, est, stat, use_moves, rel, rel_scale):
         sc[S_CHECKS] += 1.0
         return True
     return False
@@ -499,7 +593,7 @@ def axis_step(
     m1: FloatArray, m2: FloatArray, dir1: FloatArray, dir2: FloatArray,
     g1: FloatArray, g2: FloatArray, d1: FloatArray, d2: FloatArray, dt: float,
     rng: np.random.Generator, buf: FloatArray, r1: FloatArray, r2: FloatArray, rz: FloatArray,
-    stat: FloatArray, mag_heading: bool,
+    stat: FloatArray, mag_heading: bool, rel: FloatArray, hd: FloatArray,
 ) -> int:  # fmt: skip
     """One sample: likelihood update, ESS-triggered resampling + roughening, divergence, estimate.
 
@@ -512,6 +606,8 @@ def axis_step(
             HYBRID (``own_heading_loglik``).
         stat: (2, 12, 9) move statistics; mag_heading: both magnetometers are recent, so R1, R2 share
             one heading reference and the sample feeds ``stat`` (``pipeline.axis.moves``).
+        rel, hd: relative-orientation statistics and the particles' heading offsets (HYBRID,
+            ``pipeline.axis.relative``).
     Returns the event bits (EV_*).
     """
     events = 0
@@ -533,6 +629,9 @@ def axis_step(
     var_eff = var * widen * widen
     inv_two_var = (dt / cfg[C_DT_REF]) / (2.0 * var_eff)
     model = int(cfg[C_MODEL])
+    rel_scale = 0.0  # log-likelihood per second of relative-orientation misfit (HYBRID)
+    if model == HYBRID and cfg[C_ORI_W] > 0.0:
+        rel_scale = cfg[C_ORI_W] / (cfg[C_DT_REF] * cfg[C_ORI_SIGMA] ** 2 * widen * widen)
     # how much both segments move (τ = 1 s): a still segment says nothing about its own axis
     moving = min(1.0, math.sqrt(sc[S_RATE1]) / 0.3, math.sqrt(sc[S_RATE2]) / 0.3)
     use_moves = False
@@ -564,6 +663,14 @@ def axis_step(
         # divergence stays judged on Seel's residual: the thesis one also carries tilt error and
         # non-hinge motion, which is no slipped sensor
         own_heading_loglik(p1, p2, r1, r2, g1, g2, rz, moving * cfg[C_HYBRID_W] * inv_two_var, ll)
+        if cfg[C_ORI_W] > 0.0:
+            accumulate_relative(rel, r1, r2, dt, min(1.0, dt / cfg[C_ORI_TAU]))
+            sc[S_ORI_SINCE] += 1.0
+            if sc[S_ORI_SINCE] >= cfg[C_ORI_EVERY]:
+                sc[S_ORI_SINCE] = 0.0
+                profile_headings(rel, p1, p2, hd)
+            if sc[S_ORI_VAR] > cfg[C_ORI_MIN_VAR]:
+                orientation_loglik(p1, p2, r1, r2, hd, rel_scale * dt, ll)
     for i in range(n):
         logw[i] += ll[i]
     # planar-motion prior (see AxisParams.planar_dominance); only while the gyro actually moves
@@ -602,13 +709,17 @@ def axis_step(
         and sc[S_DIV] > cfg[C_DIV_THRESH]
         and sc[S_DIV] > cfg[C_DIV_RATIO] * baseline
     ):
-        initialise(p1, p2, logw, w, est, sc, stat, rng)
+        initialise(p1, p2, logw, w, est, sc, stat, rel, hd, rng)
         sc[S_REINITS] += 1.0
         return EV_REINIT
 
     iterations = 3
     if effective_sample_size(w) < cfg[C_ESS_FRAC] * n:
         resample(int(cfg[C_SCHEME]), w, rng.random(), anc)
+        for i in range(n):  # the heading offsets travel with their particles (tmp1 as scratch first)
+            for k in range(3):
+                tmp1[i, k] = hd[anc[i], k]
+        hd[:, :] = tmp1
         for i in range(n):
             for k in range(3):
                 tmp1[i, k] = p1[anc[i], k]
@@ -629,10 +740,15 @@ def axis_step(
         s2 *= min(1.0, math.sqrt(sc[S_RATE2]) / 0.3)
         _roughen(p1, s1, rng)
         _roughen(p2, s2, rng)
-        if use_moves:  # the roughening step as a Metropolis-Hastings move against all data so far
-            refresh(stat, 0.0)  # S at the magnetometers' own heading
+        # the roughening step as a Metropolis-Hastings move against all data so far: the thesis term
+        # at the magnetometers' heading (when the gyros confirm it) and the relative orientation
+        # (the latter once the knee has turned enough for it)
+        mh_scale = rel_scale if sc[S_ORI_VAR] > cfg[C_ORI_MIN_VAR] else 0.0
+        if use_moves or mh_scale > 0.0:
+            if use_moves:
+                refresh(stat, 0.0)  # S at the magnetometers' own heading
             sc[S_MH_TRIED] += n
-            sc[S_MH_ACCEPTED] += metropolis_correct(stat, p1, p2, tmp1, tmp2, rng)
+            sc[S_MH_ACCEPTED] += metropolis_correct(stat, p1, p2, tmp1, tmp2, rng, use_moves, rel, mh_scale)
         # warm start: during the first seconds, re-seed a share around each gyro's dominant direction
         if sc[S_T_MOTION] < cfg[C_WARM_WINDOW]:
             sc[S_DOM1] = dominant_direction(m1, dir1)
@@ -668,12 +784,14 @@ def axis_step(
         if sc[S_BUF_N] >= cfg[C_GN_MIN]:
             if searching and sc[S_SINCE_GN] >= cfg[C_GN_EVERY]:
                 sc[S_SINCE_GN] = 0.0
-                if _refine_move(cfg, sc, p1, p2, logw, w, est, m1, m2, dir1, dir2, buf, rng, stat, use_moves):
+                if _refine_move(
+                    cfg, sc, p1, p2, logw, w, est, m1, m2, dir1, dir2, buf, rng, stat, use_moves, rel, rel_scale
+                ):
                     iterations = 8
             elif not searching and sc[S_SINCE_GN] * cfg[C_GN_SPACING] >= cfg[C_GN_CHECK_EVERY]:
                 sc[S_SINCE_GN] = 0.0
                 if _escape_check(
-                    cfg, sc, p1, p2, logw, w, est, m1, m2, dir1, dir2, buf, rng, stat, use_moves
+                    cfg, sc, p1, p2, logw, w, est, m1, m2, dir1, dir2, buf, rng, stat, use_moves, rel, rel_scale
                 ):
                     iterations = 8
 

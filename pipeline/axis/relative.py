@@ -1,0 +1,203 @@
+"""The hinge in the relative orientation: R1 j1 = Rz(ψ) R2 j2 at every sample, one heading offset ψ.
+
+For a hinge the knee axis seen from the thigh (R1 j1, earth frame of sensor 1) and from the shank
+(R2 j2, earth frame of sensor 2) is one line. The two orientation filters share "up" but not
+necessarily "north" (no magnetometer: each filter's heading is arbitrary; a disturbed one: off by
+tens of degrees), so the frames differ by a turn ψ about the vertical, constant while the headings
+drift slowly. Equivalently Qψ(t) = R1ᵀ Rz(ψ) R2 maps j2 to j1 at every sample: the axis is the
+vector that all relative orientations leave fixed (the rotation-vector reference axis of thesis
+§3.2.1 is this idea on optical orientations).
+
+The fit of a pair (j1, j2) to all data so far is j1ᵀ Q̄ψ j2 with Q̄ψ = Σₜ cₜ Qψ(t). Since
+Rz(ψ) = cos ψ·P + sin ψ·J + E (P = diag(1, 1, 0), J the quarter turn about z, E = e_z e_zᵀ),
+
+    Q̄ψ = cos ψ·A + sin ψ·B + C,   A = Σ cₜ R1ᵀ P R2,  B = Σ cₜ R1ᵀ J R2,  C = Σ cₜ R1ᵀ E R2,
+
+three 3 × 3 sufficient statistics. For each pair the best ψ is closed-form (``profile_headings``):
+with a = j1ᵀAj2, b = j1ᵀBj2, c = j1ᵀCj2 the fit is max over ψ and the sign of j1 of
+|a cos ψ + b sin ψ + c| = √(a² + b²) + |c|. One ψ for the whole memory, not one per sample: a
+heading free at every sample (the hinge heading correction applied per sample) lets soft tissue
+bend the axis of planar motion 10-40° (a nuisance parameter per sample, Neyman & Scott 1948).
+
+Where ψ cannot be seen (the thigh still in one inclination, a seated extension), every ψ fits and
+the still segment's axis is free about the vertical: the term then says nothing about that
+direction, which is the truth of such data.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+#: slices of the statistics array (4, 3, 3): A, B, C, and the total weight at [W, 0, 0] (s)
+R_A = 0
+R_B = 1
+R_C = 2
+R_W = 3
+
+
+def new_relative() -> FloatArray:
+    """Zeroed statistics (4, 3, 3): A, B, C (dimensionless sums times s) and the weight (s)."""
+    return np.zeros((4, 3, 3))
+
+
+@nb.njit(cache=True)
+def accumulate_relative(rel: FloatArray, r1: FloatArray, r2: FloatArray, weight: float, forget: float) -> None:
+    """Add one sample of weight ``weight`` (s) after decaying the statistics by (1 − forget).
+
+    r1, r2: (3, 3) q_earth_sensor of each sensor as matrices (each filter's own north).
+    """
+    keep = 1.0 - forget
+    for i in range(3):
+        for j in range(3):
+            a = r1[0, i] * r2[0, j] + r1[1, i] * r2[1, j]
+            b = r1[1, i] * r2[0, j] - r1[0, i] * r2[1, j]
+            c = r1[2, i] * r2[2, j]
+            rel[R_A, i, j] = keep * rel[R_A, i, j] + weight * a
+            rel[R_B, i, j] = keep * rel[R_B, i, j] + weight * b
+            rel[R_C, i, j] = keep * rel[R_C, i, j] + weight * c
+    rel[R_W, 0, 0] = keep * rel[R_W, 0, 0] + weight
+
+
+@nb.njit(cache=True)
+def _bilinear(m: FloatArray, u: FloatArray, i: int, v: FloatArray) -> float:
+    """u[i]ᵀ m v[i] for rows i of (N, 3) arrays u, v."""
+    s = 0.0
+    for r in range(3):
+        s += u[i, r] * (m[r, 0] * v[i, 0] + m[r, 1] * v[i, 1] + m[r, 2] * v[i, 2])
+    return s
+
+
+@nb.njit(cache=True)
+def profile_headings(rel: FloatArray, p1: FloatArray, p2: FloatArray, hd: FloatArray) -> None:
+    """Each particle's best heading offset over all data so far: hd[i] = (cos ψᵢ, sin ψᵢ, fitᵢ).
+
+    fitᵢ = (√(a² + b²) + |c|) / W in [0, 1] is the mean of |(R1 j1) · Rz(ψᵢ) R2 j2| (1: a perfect
+    hinge); with no data yet ψᵢ = 0 and fitᵢ = 1.
+    """
+    wt = rel[R_W, 0, 0]
+    for i in range(p1.shape[0]):
+        if wt <= 0.0:
+            hd[i, 0], hd[i, 1], hd[i, 2] = 1.0, 0.0, 1.0
+            continue
+        a = _bilinear(rel[R_A], p1, i, p2)
+        b = _bilinear(rel[R_B], p1, i, p2)
+        c = _bilinear(rel[R_C], p1, i, p2)
+        rho = math.sqrt(a * a + b * b)
+        if rho < 1e-12:
+            hd[i, 0], hd[i, 1] = 1.0, 0.0
+        elif c >= 0.0:
+            hd[i, 0], hd[i, 1] = a / rho, b / rho
+        else:  # the flipped j1 fits better: ψ + π
+            hd[i, 0], hd[i, 1] = -a / rho, -b / rho
+        hd[i, 2] = min(1.0, (rho + abs(c)) / wt)
+
+
+@nb.njit(cache=True)
+def orientation_loglik(
+    p1: FloatArray, p2: FloatArray, r1: FloatArray, r2: FloatArray, hd: FloatArray, scale: float,
+    out: FloatArray,
+) -> None:  # fmt: skip
+    """out[i] += −scale·(1 − |(R1 p1ᵢ) · Rz(ψᵢ) R2 p2ᵢ|): the hinge in this sample's orientations.
+
+    1 − |cos θ| ≈ θ²/2 for an angle θ between the two views of the axis, so scale = 1/σ² (rad⁻²)
+    gives a Gaussian in θ of std σ.
+    """
+    for i in range(p1.shape[0]):
+        ax = r1[0, 0] * p1[i, 0] + r1[0, 1] * p1[i, 1] + r1[0, 2] * p1[i, 2]
+        ay = r1[1, 0] * p1[i, 0] + r1[1, 1] * p1[i, 1] + r1[1, 2] * p1[i, 2]
+        az = r1[2, 0] * p1[i, 0] + r1[2, 1] * p1[i, 1] + r1[2, 2] * p1[i, 2]
+        bx = r2[0, 0] * p2[i, 0] + r2[0, 1] * p2[i, 1] + r2[0, 2] * p2[i, 2]
+        by = r2[1, 0] * p2[i, 0] + r2[1, 1] * p2[i, 1] + r2[1, 2] * p2[i, 2]
+        bz = r2[2, 0] * p2[i, 0] + r2[2, 1] * p2[i, 1] + r2[2, 2] * p2[i, 2]
+        c, s = hd[i, 0], hd[i, 1]
+        dot = ax * (c * bx - s * by) + ay * (s * bx + c * by) + az * bz
+        out[i] -= scale * (1.0 - abs(dot))
+
+
+@nb.njit(cache=True)
+def relative_cost(rel: FloatArray, j1: FloatArray, j2: FloatArray) -> float:
+    """Misfit of the unit pair (j1, j2) (3,) to all data so far: W − (√(a² + b²) + |c|), in s.
+
+    W(1 − fit) with the best heading offset: the summed 1 − |cos θₜ| of the two views of the axis,
+    which is what ``orientation_loglik`` adds up sample by sample (times its scale / dt_ref).
+    """
+    a = b = c = 0.0
+    for r in range(3):
+        u = j1[r]
+        a += u * (rel[R_A, r, 0] * j2[0] + rel[R_A, r, 1] * j2[1] + rel[R_A, r, 2] * j2[2])
+        b += u * (rel[R_B, r, 0] * j2[0] + rel[R_B, r, 1] * j2[1] + rel[R_B, r, 2] * j2[2])
+        c += u * (rel[R_C, r, 0] * j2[0] + rel[R_C, r, 1] * j2[1] + rel[R_C, r, 2] * j2[2])
+    return rel[R_W, 0, 0] - (math.sqrt(a * a + b * b) + abs(c))
+
+
+@nb.njit(cache=True)
+def _sorted_singular(rel: FloatArray, c: float, s: float, q: FloatArray) -> tuple[float, float]:
+    """q := Q̄ψ / W (3, 3) for cos ψ = c, sin ψ = s; returns its two largest singular values."""
+    wt = rel[R_W, 0, 0]
+    for i in range(3):
+        for j in range(3):
+            q[i, j] = (c * rel[R_A, i, j] + s * rel[R_B, i, j] + rel[R_C, i, j]) / wt
+    ev = np.linalg.eigvalsh(q.T @ q)  # ascending
+    return math.sqrt(max(ev[2], 0.0)), math.sqrt(max(ev[1], 0.0))
+
+
+@nb.njit(cache=True)
+def _misfit_ratio(rel: FloatArray, psi: float, q: FloatArray) -> float:
+    s1, s2 = _sorted_singular(rel, math.cos(psi), math.sin(psi), q)
+    return (1.0 - s1) / max(1.0 - s2, 1e-12)
+
+
+@nb.njit(cache=True)
+def fit_relative(rel: FloatArray, j1: FloatArray, j2: FloatArray, steps: int = 72) -> float:
+    """The pair that all relative orientations so far leave most nearly fixed; returns its variety.
+
+    Over the heading offset ψ (a grid of ``steps``, then a golden-section search) it minimises the
+    misfit 1 − σ₁ of Q̄ψ / W relative to the rotation it has to explain, 1 − σ₂ (σ₁ ≥ σ₂ its
+    singular values; 1 − σ₂ ≈ half the variance of the flexion angle, rad²). Plain 1 − σ₁ is not
+    enough: with ψ off by about π, thigh and shank turning against each other in a squat look like
+    one rigid body, Q̄ψ is near one rotation, and every pair fits it. Writes j1 = Q̄ψ j2 / ‖·‖ and
+    j2 = the right singular vector of σ₁ (3,), unit; returns 1 − σ₂ (0 with no data).
+    """
+    if rel[R_W, 0, 0] <= 0.0:
+        return 0.0
+    q = np.empty((3, 3))
+    best, psi = 1e300, 0.0
+    for k in range(steps):
+        x = 2.0 * math.pi * k / steps
+        r = _misfit_ratio(rel, x, q)
+        if r < best:
+            best, psi = r, x
+    lo, hi = psi - math.pi / steps, psi + math.pi / steps
+    g = 0.5 * (math.sqrt(5.0) - 1.0)
+    a, b = hi - g * (hi - lo), lo + g * (hi - lo)
+    fa, fb = _misfit_ratio(rel, a, q), _misfit_ratio(rel, b, q)
+    for _ in range(12):
+        if fa < fb:
+            hi, b, fb = b, a, fa
+            a = hi - g * (hi - lo)
+            fa = _misfit_ratio(rel, a, q)
+        else:
+            lo, a, fa = a, b, fb
+            b = lo + g * (hi - lo)
+            fb = _misfit_ratio(rel, b, q)
+    psi = 0.5 * (lo + hi)
+    s1, s2 = _sorted_singular(rel, math.cos(psi), math.sin(psi), q)
+    _, vec = np.linalg.eigh(q.T @ q)
+    for i in range(3):
+        j2[i] = vec[i, 2]
+    n = 0.0
+    for i in range(3):
+        j1[i] = q[i, 0] * j2[0] + q[i, 1] * j2[1] + q[i, 2] * j2[2]
+        n += j1[i] * j1[i]
+    n = math.sqrt(n)
+    if n < 1e-12:
+        return 0.0
+    for i in range(3):
+        j1[i] /= n
+    return 1.0 - s2
