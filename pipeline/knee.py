@@ -31,6 +31,7 @@ from pipeline.axis.particle_filter import (
     S_GN_MOVES,
     S_MH_ACCEPTED,
     S_MH_TRIED,
+    S_ORI_MOVES,
     S_REINITS,
     S_RESAMPLES,
     AxisParams,
@@ -197,12 +198,14 @@ class Summary:
     j2: FloatArray
     axis_spread_deg: float
     reinitialisations: int
-    # particle-filter diagnostics since the start: resamplings, window refinements that moved
-    # particles (of which converged-phase escapes), Metropolis-Hastings acceptance (NaN: no moves:
-    # no magnetometer, or its heading never confirmed by the gyros)
+    # particle-filter diagnostics since the start: resamplings, moves of particles to a candidate
+    # axis (window refinements and relative-orientation fits; of them, converged-phase escapes and
+    # relative-orientation fits), Metropolis-Hastings acceptance (NaN: no moves yet: the knee has
+    # not turned enough for the relative orientation, and no magnetometer heading confirmed)
     resamples: int = 0
     refinement_moves: int = 0
     escape_moves: int = 0
+    relative_moves: int = 0
     mh_acceptance: float = math.nan
 
     def lines(self) -> list[str]:
@@ -223,7 +226,8 @@ class Summary:
             f"knee axis j2      {vec(self.j2)} (sensor 2 / shank frame)",
             f"axis spread       {self.axis_spread_deg:.2f} deg, re-initialisations {self.reinitialisations}",
             f"particle filter   {self.resamples} resamplings, {self.refinement_moves} refinement moves "
-            f"({self.escape_moves} escapes), MH acceptance "
+            f"({self.escape_moves} escapes, {self.relative_moves} to the relative-orientation fit), "
+            "MH acceptance "
             + (f"{100.0 * self.mh_acceptance:.0f}%" if math.isfinite(self.mh_acceptance) else "-"),
         ]
 
@@ -362,6 +366,7 @@ class KneePipeline:
             resamples=int(sc[S_RESAMPLES]),
             refinement_moves=int(sc[S_GN_MOVES]),
             escape_moves=int(sc[S_CHECKS]),
+            relative_moves=int(sc[S_ORI_MOVES]),
             mh_acceptance=float(sc[S_MH_ACCEPTED] / sc[S_MH_TRIED]) if sc[S_MH_TRIED] > 0 else math.nan,
         )
 
@@ -379,8 +384,8 @@ class KneePipeline:
         out = np.empty((t.shape[0], N_OUT))
         run_block(
             self._acfg, ax.sc, ax.p1, ax.p2, ax.logw, ax.w, ax.ll, ax.anc, ax.tmp1, ax.tmp2, ax.est,
-            ax.m1, ax.m2, ax.dir1, ax.dir2, ax.buf, ax.stat, ax.rel, ax.hd, self._kcfg, self._kst, self._zq, self._ev,
-            self._rcfg, self._rst,
+            ax.m1, ax.m2, ax.dir1, ax.dir2, ax.buf, ax.stat, ax.rel, ax.hd, self._kcfg, self._kst,
+            self._zq, self._ev, self._rcfg, self._rst,
             np.ascontiguousarray(t), np.ascontiguousarray(g1), np.ascontiguousarray(a1),
             np.ascontiguousarray(g2), np.ascontiguousarray(a2), np.ascontiguousarray(q1),
             np.ascontiguousarray(q2), np.ascontiguousarray(mag, dtype=np.float64), self._rng, out,

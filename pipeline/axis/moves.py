@@ -207,8 +207,8 @@ def axis_cost(stat: FloatArray, n: int, x: float, y: float, z: float) -> float:
 
 @nb.njit(cache=True)
 def metropolis_correct(
-    stat: FloatArray, p1: FloatArray, p2: FloatArray, o1: FloatArray, o2: FloatArray, rng: np.random.Generator,
-    use_stat: bool, rel: FloatArray, rel_scale: float,
+    stat: FloatArray, p1: FloatArray, p2: FloatArray, o1: FloatArray, o2: FloatArray,
+    rng: np.random.Generator, use_stat: bool, rel: FloatArray, rel_scale: float,
 ) -> int:  # fmt: skip
     """Accept each moved particle (p1ᵢ, p2ᵢ) from its parent (o1ᵢ, o2ᵢ) with probability
     min(1, exp(cost(parent) − cost(moved))); a rejected one goes back to its parent.
@@ -224,8 +224,10 @@ def metropolis_correct(
         old = 0.0
         new = 0.0
         if use_stat:
-            old += axis_cost(stat, 0, o1[i, 0], o1[i, 1], o1[i, 2]) + axis_cost(stat, 1, o2[i, 0], o2[i, 1], o2[i, 2])
-            new += axis_cost(stat, 0, p1[i, 0], p1[i, 1], p1[i, 2]) + axis_cost(stat, 1, p2[i, 0], p2[i, 1], p2[i, 2])
+            old += axis_cost(stat, 0, o1[i, 0], o1[i, 1], o1[i, 2])
+            old += axis_cost(stat, 1, o2[i, 0], o2[i, 1], o2[i, 2])
+            new += axis_cost(stat, 0, p1[i, 0], p1[i, 1], p1[i, 2])
+            new += axis_cost(stat, 1, p2[i, 0], p2[i, 1], p2[i, 2])
         if rel_scale > 0.0:
             old += rel_scale * relative_cost(rel, o1[i], o2[i])
             new += rel_scale * relative_cost(rel, p1[i], p2[i])

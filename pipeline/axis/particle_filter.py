@@ -47,6 +47,7 @@ from pipeline.axis.moves import (
     new_statistics,
     refresh,
 )
+from pipeline.axis.refine import B_G1, B_G2, B_W, refine_seel, seel_window_cost
 from pipeline.axis.relative import (
     accumulate_relative,
     fit_relative,
@@ -55,7 +56,6 @@ from pipeline.axis.relative import (
     profile_headings,
     relative_cost,
 )
-from pipeline.axis.refine import B_G1, B_G2, B_W, refine_seel, seel_window_cost
 from pipeline.axis.resampling import RESAMPLING_SCHEMES, effective_sample_size, resample
 from pipeline.axis.sphere import dominant_direction, draw_around, draw_uniform, principal_axis
 
@@ -785,14 +785,16 @@ def axis_step(
             if searching and sc[S_SINCE_GN] >= cfg[C_GN_EVERY]:
                 sc[S_SINCE_GN] = 0.0
                 if _refine_move(
-                    cfg, sc, p1, p2, logw, w, est, m1, m2, dir1, dir2, buf, rng, stat, use_moves, rel, rel_scale
-                ):
+                    cfg, sc, p1, p2, logw, w, est, m1, m2, dir1, dir2, buf, rng, stat, use_moves,
+                    rel, rel_scale,
+                ):  # fmt: skip
                     iterations = 8
             elif not searching and sc[S_SINCE_GN] * cfg[C_GN_SPACING] >= cfg[C_GN_CHECK_EVERY]:
                 sc[S_SINCE_GN] = 0.0
                 if _escape_check(
-                    cfg, sc, p1, p2, logw, w, est, m1, m2, dir1, dir2, buf, rng, stat, use_moves, rel, rel_scale
-                ):
+                    cfg, sc, p1, p2, logw, w, est, m1, m2, dir1, dir2, buf, rng, stat, use_moves,
+                    rel, rel_scale,
+                ):  # fmt: skip
                     iterations = 8
 
     sc[S_SPREAD1] = principal_axis(p1, w, est[0], iterations)

@@ -47,7 +47,9 @@ def new_relative() -> FloatArray:
 
 
 @nb.njit(cache=True)
-def accumulate_relative(rel: FloatArray, r1: FloatArray, r2: FloatArray, weight: float, forget: float) -> None:
+def accumulate_relative(
+    rel: FloatArray, r1: FloatArray, r2: FloatArray, weight: float, forget: float
+) -> None:
     """Add one sample of weight ``weight`` (s) after decaying the statistics by (1 − forget).
 
     r1, r2: (3, 3) q_earth_sensor of each sensor as matrices (each filter's own north).
@@ -133,7 +135,7 @@ def relative_cost(rel: FloatArray, j1: FloatArray, j2: FloatArray) -> float:
         a += u * (rel[R_A, r, 0] * j2[0] + rel[R_A, r, 1] * j2[1] + rel[R_A, r, 2] * j2[2])
         b += u * (rel[R_B, r, 0] * j2[0] + rel[R_B, r, 1] * j2[1] + rel[R_B, r, 2] * j2[2])
         c += u * (rel[R_C, r, 0] * j2[0] + rel[R_C, r, 1] * j2[1] + rel[R_C, r, 2] * j2[2])
-    return rel[R_W, 0, 0] - (math.sqrt(a * a + b * b) + abs(c))
+    return float(rel[R_W, 0, 0] - (math.sqrt(a * a + b * b) + abs(c)))
 
 
 @nb.njit(cache=True)
@@ -187,7 +189,7 @@ def fit_relative(rel: FloatArray, j1: FloatArray, j2: FloatArray, steps: int = 7
             b = lo + g * (hi - lo)
             fb = _misfit_ratio(rel, b, q)
     psi = 0.5 * (lo + hi)
-    s1, s2 = _sorted_singular(rel, math.cos(psi), math.sin(psi), q)
+    _, s2 = _sorted_singular(rel, math.cos(psi), math.sin(psi), q)
     _, vec = np.linalg.eigh(q.T @ q)
     for i in range(3):
         j2[i] = vec[i, 2]

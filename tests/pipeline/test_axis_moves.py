@@ -22,6 +22,7 @@ from pipeline.axis.moves import (
     new_statistics,
     refresh,
 )
+from pipeline.axis.relative import new_relative
 from pipeline.simulate import SimParams, simulate
 
 
@@ -111,10 +112,13 @@ def test_metropolis_rule() -> None:
     p1 = np.tile(b, (n, 1))
     p2 = o2.copy()
     rng = np.random.default_rng(7)
-    accepted = metropolis_correct(stat, p1, p2, o1, o2, rng)
+    rel = new_relative()
+    accepted = metropolis_correct(stat, p1, p2, o1, o2, rng, True, rel, 0.0)
     assert abs(accepted / n - math.exp(-1.0)) < 4 * math.sqrt(math.exp(-1) / n)
     assert np.all((p1 == a).all(1) | (p1 == b).all(1))  # rejected ones went back to the parent
-    down = metropolis_correct(stat, np.tile(a, (10, 1)), p2[:10], np.tile(b, (10, 1)), o2[:10], rng)
+    down = metropolis_correct(
+        stat, np.tile(a, (10, 1)), p2[:10], np.tile(b, (10, 1)), o2[:10], rng, True, rel, 0.0
+    )
     assert down == 10
 
 
@@ -187,7 +191,7 @@ def test_heading_observability_separates_planar_from_rich_motion() -> None:
 
 
 def test_summary_reports_the_filter_diagnostics() -> None:
-    """Resamplings and moves are counted; the MH acceptance exists only with magnetometers."""
+    """Resamplings and moves are counted; the MH acceptance is a fraction (both models move)."""
     for magnetometer in (True, False):
         sim = simulate(
             SimParams(exercise="walking", duration_s=15.0, magnetometer=magnetometer),
@@ -195,10 +199,8 @@ def test_summary_reports_the_filter_diagnostics() -> None:
         )
         s = process(sim.recording, seed=0).summary
         assert s.resamples > 0 and s.refinement_moves >= s.escape_moves >= 0
-        if magnetometer:
-            assert 0.0 < s.mh_acceptance < 1.0
-        else:
-            assert math.isnan(s.mh_acceptance)
+        assert s.refinement_moves >= s.relative_moves >= 1
+        assert 0.0 < s.mh_acceptance < 1.0
         assert any(line.startswith("particle filter") for line in s.lines())
 
 
