@@ -36,8 +36,13 @@ from pipeline.angle import (
 from pipeline.axis.model import THESIS
 from pipeline.axis.particle_filter import (
     C_MODEL,
+    C_ORI_BRANCH,
+    C_ORI_MIN_VAR,
     EV_REINIT,
     S_CONVERGED,
+    S_ORI_FLIP,
+    S_ORI_PSI,
+    S_ORI_VAR,
     S_SPREAD1,
     S_SPREAD2,
     axis_step,
@@ -110,9 +115,13 @@ def run_block(
             asc[S_CONVERGED] != 0.0
             or max(asc[S_SPREAD1], asc[S_SPREAD2]) < AXIS_OK_FACTOR * kcfg[K_CONV_HINT]
         )
+        # the relative-orientation fit's heading, branch included, where it is decisive
+        psi_fit = math.nan
+        if asc[S_ORI_VAR] > acfg[C_ORI_MIN_VAR] and asc[S_ORI_FLIP] > acfg[C_ORI_BRANCH]:
+            psi_fit = asc[S_ORI_PSI]
         events |= heading_and_branch(
             kcfg, kst, r1, r2, est[0], est[1], g1[k], g2[k], dt, not still, asc[S_CONVERGED] != 0.0,
-            mag_recent, work, q1[k], ev, axis_ok, a1[k], a2[k], jrow,
+            mag_recent, work, q1[k], ev, axis_ok, a1[k], a2[k], jrow, psi_fit,
         )  # fmt: skip
         rotz_matrix(kst[A_DELTA_FULL], rz)
         if thesis:

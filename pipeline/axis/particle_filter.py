@@ -111,7 +111,8 @@ C_ORI_TAU = 44
 C_ORI_EVERY = 45
 C_ORI_MIN_VAR = 46
 C_ORI_OFFER_VAR = 47
-N_CFG = 48
+C_ORI_BRANCH = 48
+N_CFG = 49
 
 # --- indices into the float64 scalar state array ---
 S_T_MOTION = 0  # s of informative motion since (re)initialisation
@@ -143,7 +144,9 @@ S_MH_OBS = 25  # heading observability at the last fit (pipeline.axis.moves.head
 S_ORI_SINCE = 26  # informative samples since the particles' heading offsets were last profiled
 S_ORI_VAR = 27  # variety (1 − σ₂) of the last relative-orientation fit (pipeline.axis.relative.fit_relative)
 S_ORI_MOVES = 28  # moves to the relative-orientation fit (diagnostic)
-N_STATE = 29
+S_ORI_PSI = 29  # heading offset ψ̂ of the last fit, rad (the hinge heading, branch included)
+S_ORI_FLIP = 30  # how decisively ψ̂ beats ψ̂ + π (fit_relative's info[1]; 1 = not at all)
+N_STATE = 31
 
 # --- event bits returned by axis_step ---
 EV_REINIT = 1
@@ -241,6 +244,9 @@ class AxisParams:
     orientation_min_variety: float = 0.02
     # the fit is offered to the cloud from this variety on (≈ 6°): a proposal, the data decide
     orientation_offer_variety: float = 0.005
+    # the fit's heading offset decides the angle stage's branch (δ or δ + π) once it beats the other
+    # branch by this ratio of misfit ratios (squats in 6D: the gyros cannot tell, see fit_relative)
+    orientation_branch_ratio: float = 4.0
 
     def __post_init__(self) -> None:
         if self.n_particles < 10:
@@ -304,6 +310,7 @@ class AxisParams:
         c[C_ORI_EVERY] = self.orientation_every
         c[C_ORI_MIN_VAR] = self.orientation_min_variety
         c[C_ORI_OFFER_VAR] = self.orientation_offer_variety
+        c[C_ORI_BRANCH] = self.orientation_branch_ratio
         return c
 
 
@@ -344,6 +351,7 @@ class AxisState:
         self.hd[:, 0] = 1.0
         self.sc[S_SPREAD1] = self.sc[S_SPREAD2] = math.pi / 2
         self.sc[S_BUF_T] = -1e300
+        self.sc[S_ORI_FLIP] = 1.0
 
 
 @nb.njit(cache=True)
@@ -389,6 +397,8 @@ def initialise(
     profile_headings(rel, p1, p2, hd)
     sc[S_ORI_SINCE] = 0.0
     sc[S_ORI_VAR] = 0.0
+    sc[S_ORI_PSI] = 0.0
+    sc[S_ORI_FLIP] = 1.0
     sc[S_MH_PSI] = 0.0
     sc[S_MH_W] = 0.0
     sc[S_MH_FIT_T] = 0.0
@@ -472,7 +482,10 @@ def _relative_move(
         return False
     c1 = np.empty(3)
     c2 = np.empty(3)
-    sc[S_ORI_VAR] = fit_relative(rel, c1, c2)
+    info = np.empty(2)
+    sc[S_ORI_VAR] = fit_relative(rel, c1, c2, info)
+    sc[S_ORI_PSI] = info[0]
+    sc[S_ORI_FLIP] = info[1]
     if sc[S_ORI_VAR] <= cfg[C_ORI_OFFER_VAR]:
         return False
     if max(_axis_gap(c1, est[0]), _axis_gap(c2, est[1])) <= min_gap:

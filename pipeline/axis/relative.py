@@ -139,58 +139,106 @@ def relative_cost(rel: FloatArray, j1: FloatArray, j2: FloatArray) -> float:
 
 
 @nb.njit(cache=True)
-def _sorted_singular(rel: FloatArray, c: float, s: float, q: FloatArray) -> tuple[float, float]:
-    """q := Q̄ψ / W (3, 3) for cos ψ = c, sin ψ = s; returns its two largest singular values."""
+def _sorted_singular(rel: FloatArray, psi: float, q: FloatArray) -> tuple[float, float]:
+    """q := Q̄ψ / W (3, 3); returns its misfit 1 − σ₁ and variety 1 − σ₂ (σ₁ ≥ σ₂ ≥ σ₃ its
+    singular values)."""
     wt = rel[R_W, 0, 0]
+    c, s = math.cos(psi), math.sin(psi)
     for i in range(3):
         for j in range(3):
             q[i, j] = (c * rel[R_A, i, j] + s * rel[R_B, i, j] + rel[R_C, i, j]) / wt
     ev = np.linalg.eigvalsh(q.T @ q)  # ascending
-    return math.sqrt(max(ev[2], 0.0)), math.sqrt(max(ev[1], 0.0))
+    return 1.0 - math.sqrt(max(ev[2], 0.0)), 1.0 - math.sqrt(max(ev[1], 0.0))
 
 
 @nb.njit(cache=True)
-def _misfit_ratio(rel: FloatArray, psi: float, q: FloatArray) -> float:
-    s1, s2 = _sorted_singular(rel, math.cos(psi), math.sin(psi), q)
-    return (1.0 - s1) / max(1.0 - s2, 1e-12)
+def _misfit(rel: FloatArray, psi: float, q: FloatArray) -> float:
+    return _sorted_singular(rel, psi, q)[0]
 
 
 @nb.njit(cache=True)
-def fit_relative(rel: FloatArray, j1: FloatArray, j2: FloatArray, steps: int = 72) -> float:
-    """The pair that all relative orientations so far leave most nearly fixed; returns its variety.
-
-    Over the heading offset ψ (a grid of ``steps``, then a golden-section search) it minimises the
-    misfit 1 − σ₁ of Q̄ψ / W relative to the rotation it has to explain, 1 − σ₂ (σ₁ ≥ σ₂ its
-    singular values; 1 − σ₂ ≈ half the variance of the flexion angle, rad²). Plain 1 − σ₁ is not
-    enough: with ψ off by about π, thigh and shank turning against each other in a squat look like
-    one rigid body, Q̄ψ is near one rotation, and every pair fits it. Writes j1 = Q̄ψ j2 / ‖·‖ and
-    j2 = the right singular vector of σ₁ (3,), unit; returns 1 − σ₂ (0 with no data).
-    """
-    if rel[R_W, 0, 0] <= 0.0:
-        return 0.0
-    q = np.empty((3, 3))
-    best, psi = 1e300, 0.0
-    for k in range(steps):
-        x = 2.0 * math.pi * k / steps
-        r = _misfit_ratio(rel, x, q)
-        if r < best:
-            best, psi = r, x
-    lo, hi = psi - math.pi / steps, psi + math.pi / steps
+def _golden_misfit(rel: FloatArray, lo: float, hi: float, q: FloatArray) -> float:
+    """The ψ in [lo, hi] of least misfit (golden-section search, 12 steps)."""
     g = 0.5 * (math.sqrt(5.0) - 1.0)
     a, b = hi - g * (hi - lo), lo + g * (hi - lo)
-    fa, fb = _misfit_ratio(rel, a, q), _misfit_ratio(rel, b, q)
+    fa, fb = _misfit(rel, a, q), _misfit(rel, b, q)
     for _ in range(12):
         if fa < fb:
             hi, b, fb = b, a, fa
             a = hi - g * (hi - lo)
-            fa = _misfit_ratio(rel, a, q)
+            fa = _misfit(rel, a, q)
         else:
             lo, a, fa = a, b, fb
             b = lo + g * (hi - lo)
-            fb = _misfit_ratio(rel, b, q)
-    psi = 0.5 * (lo + hi)
-    _, s2 = _sorted_singular(rel, math.cos(psi), math.sin(psi), q)
-    _, vec = np.linalg.eigh(q.T @ q)
+            fb = _misfit(rel, b, q)
+    return 0.5 * (lo + hi)
+
+
+#: misfit floor, 1 − cos 0.8°: below it two headings fit equally well (noise-free data, or a still
+#: thigh, where every heading fits), and their ratio must not tell them apart
+MISFIT_FLOOR = 1e-4
+#: a second minimum at least this far from the best (rad) that fits within TIE of it and explains
+#: TIE_VARIETY times the rotation is the hinge, and the best one the rigid-body mode (see fit_relative)
+TIE_GAP = math.radians(45.0)
+TIE = 1.2
+TIE_VARIETY = 2.0
+#: a rigid-body mode barely turns: below this variety (≈ 18° of standard deviation). Planar motion
+#: always has two exact fits, knee = θ₂ − θ₁ and the turn about the same axis −(θ₁ + θ₂) of the
+#: segments' pitches θₙ; only where the second one is nearly still (a squat) does variety tell which
+#: is the knee (sitting down, then seated extensions: 0.13 for the knee, 0.45 for the other)
+RIGID_VARIETY = 0.05
+
+
+@nb.njit(cache=True)
+def fit_relative(rel: FloatArray, j1: FloatArray, j2: FloatArray, info: FloatArray, steps: int = 72) -> float:
+    """The pair that all relative orientations so far leave most nearly fixed; returns its variety.
+
+    Over the heading offset ψ (a grid of ``steps``, then a golden-section search) it minimises the
+    misfit 1 − σ₁ of Q̄ψ / W (σ₁ ≥ σ₂ its singular values; 1 − σ₂, the variety, is about half the
+    variance of the flexion angle in rad²). One trap: with ψ off by about π, thigh and shank turning
+    against each other in a squat look like one rigid body; Q̄ψ is then near one rotation and fits
+    every pair about as well as the hinge fits its soft tissue. So where a second minimum, distinct
+    from the best, fits nearly as well (TIE) and explains far more rotation (TIE_VARIETY), it is
+    taken. Writes j2 = the right singular vector of σ₁ and j1 = Q̄ψ j2 / ‖·‖ (3,), unit; returns
+    1 − σ₂ (0 with no data).
+
+    ``info`` (2,) gets the heading offset ψ̂ (rad, in [0, 2π)) and how decisively it beats ψ̂ + π
+    where ψ̂ + π is that rigid-body mode (it explains less than 1 / TIE_VARIETY of the rotation, and
+    less than RIGID_VARIETY): the ratio of their misfits per variety (MISFIT_FLOOR added to each
+    misfit); else 1, since
+    there the two branches differ by small misfits that orientation error can make (an ideal
+    seated extension: 3·10⁻⁴, and the "worse" branch was the right one), and the angle stage's own
+    branch evidence is better. ψ̂ is the hinge heading the angle stage needs (the turn that brings
+    sensor 2's north onto sensor 1's).
+    """
+    info[0] = 0.0
+    info[1] = 1.0
+    if rel[R_W, 0, 0] <= 0.0:
+        return 0.0
+    q = np.empty((3, 3))
+    mis = np.empty(steps)
+    var = np.empty(steps)
+    for k in range(steps):
+        mis[k], var[k] = _sorted_singular(rel, 2.0 * math.pi * k / steps, q)
+    a = int(np.argmin(mis))
+    b = -1
+    for k in range(steps):
+        gap = abs((k - a + 0.5 * steps) % steps - 0.5 * steps) * 2.0 * math.pi / steps
+        if gap > TIE_GAP and (b < 0 or mis[k] < mis[b]):
+            b = k
+    best = a
+    if b >= 0 and mis[b] + MISFIT_FLOOR <= TIE * (mis[a] + MISFIT_FLOOR) and var[b] > TIE_VARIETY * var[a]:
+        best = b
+    half = math.pi / steps
+    x = 2.0 * math.pi * best / steps
+    psi = _golden_misfit(rel, x - 2.0 * half, x + 2.0 * half, q)
+    m_flip, v_flip = _sorted_singular(rel, psi + math.pi, q)
+    m_here, v_here = _sorted_singular(rel, psi, q)
+    info[0] = psi % (2.0 * math.pi)
+    if v_flip < min(v_here / TIE_VARIETY, RIGID_VARIETY):
+        by_misfit = (m_flip + MISFIT_FLOOR) / (m_here + MISFIT_FLOOR)
+        info[1] = by_misfit * v_here / max(v_flip, 1e-12)
+    _, vec = np.linalg.eigh(q.T @ q)  # q holds Q̄ψ̂ / W
     for i in range(3):
         j2[i] = vec[i, 2]
     n = 0.0
@@ -202,4 +250,4 @@ def fit_relative(rel: FloatArray, j1: FloatArray, j2: FloatArray, steps: int = 7
         return 0.0
     for i in range(3):
         j1[i] /= n
-    return 1.0 - s2
+    return v_here
