@@ -37,6 +37,7 @@ from pipeline.axis.model import THESIS
 from pipeline.axis.particle_filter import (
     C_MODEL,
     C_ORI_BRANCH,
+    C_ORI_BRANCH_S,
     C_ORI_MIN_VAR,
     EV_REINIT,
     S_CONVERGED,
@@ -47,6 +48,7 @@ from pipeline.axis.particle_filter import (
     S_SPREAD2,
     axis_step,
 )
+from pipeline.axis.relative import R_W
 from pipeline.joint_center import N_JCOL
 from pipeline.rom import R_MAX, R_MIN, R_REPS, rom_restart, rom_step
 
@@ -115,9 +117,16 @@ def run_block(
             asc[S_CONVERGED] != 0.0
             or max(asc[S_SPREAD1], asc[S_SPREAD2]) < AXIS_OK_FACTOR * kcfg[K_CONV_HINT]
         )
-        # the relative-orientation fit's heading, branch included, where it is decisive
+        # the relative-orientation fit's heading, branch included, where it is decisive: on seconds
+        # of data (just after a re-initialisation a fit on half a second of walking can look like
+        # a squat's rigid-body mode), and without magnetometers (with them their north decides)
         psi_fit = math.nan
-        if asc[S_ORI_VAR] > acfg[C_ORI_MIN_VAR] and asc[S_ORI_FLIP] > acfg[C_ORI_BRANCH]:
+        if (
+            not mag_recent
+            and rel[R_W, 0, 0] >= acfg[C_ORI_BRANCH_S]
+            and asc[S_ORI_VAR] > acfg[C_ORI_MIN_VAR]
+            and asc[S_ORI_FLIP] > acfg[C_ORI_BRANCH]
+        ):
             psi_fit = asc[S_ORI_PSI]
         events |= heading_and_branch(
             kcfg, kst, r1, r2, est[0], est[1], g1[k], g2[k], dt, not still, asc[S_CONVERGED] != 0.0,

@@ -112,7 +112,8 @@ C_ORI_EVERY = 45
 C_ORI_MIN_VAR = 46
 C_ORI_OFFER_VAR = 47
 C_ORI_BRANCH = 48
-N_CFG = 49
+C_ORI_BRANCH_S = 49
+N_CFG = 50
 
 # --- indices into the float64 scalar state array ---
 S_T_MOTION = 0  # s of informative motion since (re)initialisation
@@ -247,6 +248,7 @@ class AxisParams:
     # the fit's heading offset decides the angle stage's branch (δ or δ + π) once it beats the other
     # branch by this ratio of misfit ratios (squats in 6D: the gyros cannot tell, see fit_relative)
     orientation_branch_ratio: float = 4.0
+    orientation_branch_min_s: float = 4.0  # ... on at least this much motion in the statistics
 
     def __post_init__(self) -> None:
         if self.n_particles < 10:
@@ -311,6 +313,7 @@ class AxisParams:
         c[C_ORI_MIN_VAR] = self.orientation_min_variety
         c[C_ORI_OFFER_VAR] = self.orientation_offer_variety
         c[C_ORI_BRANCH] = self.orientation_branch_ratio
+        c[C_ORI_BRANCH_S] = self.orientation_branch_min_s
         return c
 
 

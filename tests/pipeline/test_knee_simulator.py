@@ -137,21 +137,36 @@ def test_angle_after_convergence_over_seeds(
 
 
 def test_squats_without_magnetometer_with_soft_tissue_over_seeds() -> None:
-    """Squats, 6D, soft tissue: most seeds read the right heading branch after 10 s.
+    """Squats, 6D, soft tissue: every seed reads the right heading branch after 10 s.
 
-    25-31° on seeds 1-5 before the joint-centre rows were low-passed and scored by a t statistic (and
-    could veto the gyros). The case is heavy-tailed: the axis is barely identifiable (wobble rates of
-    ~2 rad/s against 1 rad/s of squatting), and which seeds land in a wrong mode changes with any change
-    upstream (seed 4 read 19.9° before the gyro bias was removed, seeds 0 and 5 4.9° and 5.7° after;
-    BENCHMARKS.md, session 8). So the test holds the median over eight seeds, which the old branch
-    failure (most seeds 25-31°) would break.
+    In planar motion two relative headings fit the orientations exactly: the knee (θ₂ − θ₁ of the
+    segments' pitches) and the turn −(θ₁ + θ₂), which in a squat is nearly still. The angle stage's
+    own evidence mixed them up on some seeds (4.9° and 5.7° on seeds 0 and 5 in session 8; 19.9° and
+    17.6° on seeds 4 and 5 with the relative-orientation term but without its branch decision). The
+    relative-orientation fit tells them apart by the rotation each explains (BENCHMARKS.md, session 9).
     """
     late_rmse = []
     for seed in range(8):
         truth, result = _run(seed, exercise="squats", magnetometer=False, soft_tissue=True, off_axis_deg=4.0)
         late = truth.t >= 10.0
         late_rmse.append(_rmse(result.angle_deg[late] - truth.angle_deg[late], remove_offset=True))
-    assert float(np.median(late_rmse)) < 2.0, late_rmse
+    assert max(late_rmse) < 2.0, late_rmse
+
+
+def test_seated_extension_axis_without_magnetometer_with_soft_tissue() -> None:
+    """Seated knee extensions, 6D, soft tissue + 4° off-axis: the axis median after 10 s is within 7°.
+
+    With heading-free rate terms only, the soft tissue bent it 7.7-13.5° (session 8, seeds 0-3); the
+    relative orientation with one heading offset for all data (pipeline.axis.relative) gives 2.9-5.3°.
+    Part of what remains is the off-axis coupling: the nominal axis is not the mean helical axis.
+    """
+    for seed in range(4):
+        truth, result = _run(
+            seed, exercise="knee_extension", magnetometer=False, soft_tissue=True, off_axis_deg=4.0
+        )
+        late = truth.t >= 10.0
+        err = np.maximum(_axis_err_deg(result.j1, truth.j1), _axis_err_deg(result.j2, truth.j2))
+        assert float(np.median(err[late])) < 7.0, (seed, float(np.median(err[late])))
 
 
 @pytest.mark.parametrize("magnetometer", [True, False])
