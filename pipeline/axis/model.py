@@ -10,7 +10,9 @@ Both take gyroscope rates ``g1``, ``g2`` (3,) rad/s in their own sensor frames a
   the axis in proportion (squats, much of gait), where Seel's alone has a family of solutions. The
   thesis term here takes each particle's own hinge heading (``own_heading_loglik``), not the angle
   stage's δ: before the axis is known δ comes from a wrong axis, and a thesis term built on it
-  rewards the axis that made it (a tight, wrong cloud on the real hinge mounted at random).
+  rewards the axis that made it (a tight, wrong cloud on the real hinge mounted at random). The
+  particle filter adds a third term, the hinge in the orientations themselves with one heading
+  offset per particle over all recent data (``pipeline.axis.relative``).
 - ``THESIS``: the thesis's system, eq. 3.3 / 3.5, with frames explicit (Rₙ = q_earth_sensorₙ):
   z1 = ‖(g1 − R1ᵀR2 g2) × j1‖, z2 = ‖(g2 − R2ᵀR1 g1) × j2‖. It needs the relative orientation, hence a
   good relative heading (magnetometer, or the hinge heading correction).

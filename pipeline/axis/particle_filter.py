@@ -17,7 +17,11 @@ What the thesis leaves open, handled here:
 - convergence from nothing within seconds: an annealed (wider) likelihood for the first seconds of
   motion and a warm start that injects particles around the dominant direction of each gyroscope;
 - rate independence: the log-likelihood is scaled by dt / dt_ref, so evidence accrues per second,
-  not per sample, at 40-300 Hz alike.
+  not per sample, at 40-300 Hz alike;
+- memory: a static-parameter filter forgets what resampling and roughening jitter away. The hinge in
+  the relative orientation (``pipeline.axis.relative``) has sufficient statistics over all recent
+  data: it adds a per-sample term to the weights, makes roughening a Metropolis-Hastings move, and its
+  own fit is offered to the cloud and judges the window refinements.
 """
 
 from __future__ import annotations
