@@ -38,10 +38,12 @@ from pipeline.axis.particle_filter import (
     C_MODEL,
     C_ORI_BRANCH,
     C_ORI_BRANCH_S,
+    C_ORI_MAX_MIS,
     C_ORI_MIN_VAR,
     EV_REINIT,
     S_CONVERGED,
     S_ORI_FLIP,
+    S_ORI_MIS,
     S_ORI_PSI,
     S_ORI_VAR,
     S_SPREAD1,
@@ -125,6 +127,7 @@ def run_block(
             not mag_recent
             and rel[R_W, 0, 0] >= acfg[C_ORI_BRANCH_S]
             and asc[S_ORI_VAR] > acfg[C_ORI_MIN_VAR]
+            and asc[S_ORI_MIS] < acfg[C_ORI_MAX_MIS]
             and asc[S_ORI_FLIP] > acfg[C_ORI_BRANCH]
         ):
             psi_fit = asc[S_ORI_PSI]

@@ -117,7 +117,8 @@ C_ORI_MIN_VAR = 46
 C_ORI_OFFER_VAR = 47
 C_ORI_BRANCH = 48
 C_ORI_BRANCH_S = 49
-N_CFG = 50
+C_ORI_MAX_MIS = 50
+N_CFG = 51
 
 # --- indices into the float64 scalar state array ---
 S_T_MOTION = 0  # s of informative motion since (re)initialisation
@@ -151,7 +152,8 @@ S_ORI_VAR = 27  # variety (1 − σ₂) of the last relative-orientation fit (pi
 S_ORI_MOVES = 28  # moves to the relative-orientation fit (diagnostic)
 S_ORI_PSI = 29  # heading offset ψ̂ of the last fit, rad (the hinge heading, branch included)
 S_ORI_FLIP = 30  # how decisively ψ̂ beats ψ̂ + π (fit_relative's info[1]; 1 = not at all)
-N_STATE = 31
+S_ORI_MIS = 31  # misfit 1 − σ₁ of the last fit (fit_relative's info[2])
+N_STATE = 32
 
 # --- event bits returned by axis_step ---
 EV_REINIT = 1
@@ -253,6 +255,10 @@ class AxisParams:
     # branch by this ratio of misfit ratios (squats in 6D: the gyros cannot tell, see fit_relative)
     orientation_branch_ratio: float = 4.0
     orientation_branch_min_s: float = 4.0  # ... on at least this much motion in the statistics
+    # and all of it only while one heading offset fits the memory: misfit 1 − σ₁ below this
+    # (soft tissue + 4° off-axis: 3-8·10⁻⁴; a local field turning one 9D sensor's north by 30-60°
+    # for a while, or a slipped sensor, give far more, and the term then pulled squats 90° off)
+    orientation_max_misfit: float = 2e-3
 
     def __post_init__(self) -> None:
         if self.n_particles < 10:
@@ -318,6 +324,7 @@ class AxisParams:
         c[C_ORI_OFFER_VAR] = self.orientation_offer_variety
         c[C_ORI_BRANCH] = self.orientation_branch_ratio
         c[C_ORI_BRANCH_S] = self.orientation_branch_min_s
+        c[C_ORI_MAX_MIS] = self.orientation_max_misfit
         return c
 
 
@@ -359,6 +366,7 @@ class AxisState:
         self.sc[S_SPREAD1] = self.sc[S_SPREAD2] = math.pi / 2
         self.sc[S_BUF_T] = -1e300
         self.sc[S_ORI_FLIP] = 1.0
+        self.sc[S_ORI_MIS] = 1.0
 
 
 @nb.njit(cache=True)
@@ -406,6 +414,7 @@ def initialise(
     sc[S_ORI_VAR] = 0.0
     sc[S_ORI_PSI] = 0.0
     sc[S_ORI_FLIP] = 1.0
+    sc[S_ORI_MIS] = 1.0
     sc[S_MH_PSI] = 0.0
     sc[S_MH_W] = 0.0
     sc[S_MH_FIT_T] = 0.0
@@ -456,7 +465,7 @@ def _move_to(
             stat, 1, est[1, 0], est[1, 1], est[1, 2]
         )
         there += axis_cost(stat, 0, j1[0], j1[1], j1[2]) + axis_cost(stat, 1, j2[0], j2[1], j2[2])
-    if rel_scale > 0.0 and sc[S_ORI_VAR] > cfg[C_ORI_MIN_VAR]:
+    if rel_scale > 0.0 and _relative_trusted(cfg, sc, cfg[C_ORI_MIN_VAR]):
         here += rel_scale * relative_cost(rel, est[0], est[1])
         there += rel_scale * relative_cost(rel, j1, j2)
     if there > here:
@@ -477,6 +486,12 @@ def _move_to(
 
 
 @nb.njit(cache=True)
+def _relative_trusted(cfg: FloatArray, sc: FloatArray, min_variety: float) -> bool:
+    """The last relative-orientation fit saw enough turning of the knee, and one heading fitted it."""
+    return bool(sc[S_ORI_VAR] > min_variety and sc[S_ORI_MIS] < cfg[C_ORI_MAX_MIS])
+
+
+@nb.njit(cache=True)
 def _relative_move(
     cfg: FloatArray, sc: FloatArray, p1: FloatArray, p2: FloatArray, logw: FloatArray, w: FloatArray,
     est: FloatArray, rng: np.random.Generator, stat: FloatArray, use_moves: bool, rel: FloatArray,
@@ -489,11 +504,12 @@ def _relative_move(
         return False
     c1 = np.empty(3)
     c2 = np.empty(3)
-    info = np.empty(2)
+    info = np.empty(3)
     sc[S_ORI_VAR] = fit_relative(rel, c1, c2, info)
     sc[S_ORI_PSI] = info[0]
     sc[S_ORI_FLIP] = info[1]
-    if sc[S_ORI_VAR] <= cfg[C_ORI_OFFER_VAR]:
+    sc[S_ORI_MIS] = info[2]
+    if not _relative_trusted(cfg, sc, cfg[C_ORI_OFFER_VAR]):
         return False
     if max(_axis_gap(c1, est[0]), _axis_gap(c2, est[1])) <= min_gap:
         return False
@@ -689,7 +705,7 @@ def axis_step(
             if sc[S_ORI_SINCE] >= cfg[C_ORI_EVERY]:
                 sc[S_ORI_SINCE] = 0.0
                 profile_headings(rel, p1, p2, hd)
-            if sc[S_ORI_VAR] > cfg[C_ORI_MIN_VAR]:
+            if _relative_trusted(cfg, sc, cfg[C_ORI_MIN_VAR]):
                 orientation_loglik(p1, p2, r1, r2, hd, rel_scale * dt, ll)
     for i in range(n):
         logw[i] += ll[i]
@@ -763,7 +779,7 @@ def axis_step(
         # the roughening step as a Metropolis-Hastings move against all data so far: the thesis term
         # at the magnetometers' heading (when the gyros confirm it) and the relative orientation
         # (the latter once the knee has turned enough for it)
-        mh_scale = rel_scale if sc[S_ORI_VAR] > cfg[C_ORI_MIN_VAR] else 0.0
+        mh_scale = rel_scale if _relative_trusted(cfg, sc, cfg[C_ORI_MIN_VAR]) else 0.0
         if use_moves or mh_scale > 0.0:
             if use_moves:
                 refresh(stat, 0.0)  # S at the magnetometers' own heading

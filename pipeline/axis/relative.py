@@ -202,17 +202,20 @@ def fit_relative(rel: FloatArray, j1: FloatArray, j2: FloatArray, info: FloatArr
     taken. Writes j2 = the right singular vector of σ₁ and j1 = Q̄ψ j2 / ‖·‖ (3,), unit; returns
     1 − σ₂ (0 with no data).
 
-    ``info`` (2,) gets the heading offset ψ̂ (rad, in [0, 2π)) and how decisively it beats ψ̂ + π
+    ``info`` (3,) gets the heading offset ψ̂ (rad, in [0, 2π)) and how decisively it beats ψ̂ + π
     where ψ̂ + π is that rigid-body mode (it explains less than 1 / TIE_VARIETY of the rotation, and
     less than RIGID_VARIETY): the ratio of their misfits per variety (MISFIT_FLOOR added to each
     misfit); else 1, since
     there the two branches differ by small misfits that orientation error can make (an ideal
     seated extension: 3·10⁻⁴, and the "worse" branch was the right one), and the angle stage's own
     branch evidence is better. ψ̂ is the hinge heading the angle stage needs (the turn that brings
-    sensor 2's north onto sensor 1's).
+    sensor 2's north onto sensor 1's). info[2] is the fit's misfit 1 − σ₁ (1 with no data): one ψ
+    cannot fit data across a change of relative heading (a magnetometer turned by a local field, a
+    slipped sensor), and then the misfit is large.
     """
     info[0] = 0.0
     info[1] = 1.0
+    info[2] = 1.0
     if rel[R_W, 0, 0] <= 0.0:
         return 0.0
     q = np.empty((3, 3))
@@ -235,6 +238,7 @@ def fit_relative(rel: FloatArray, j1: FloatArray, j2: FloatArray, info: FloatArr
     m_flip, v_flip = _sorted_singular(rel, psi + math.pi, q)
     m_here, v_here = _sorted_singular(rel, psi, q)
     info[0] = psi % (2.0 * math.pi)
+    info[2] = m_here
     if v_flip < min(v_here / TIE_VARIETY, RIGID_VARIETY):
         by_misfit = (m_flip + MISFIT_FLOOR) / (m_here + MISFIT_FLOOR)
         info[1] = by_misfit * v_here / max(v_flip, 1e-12)

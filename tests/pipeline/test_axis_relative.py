@@ -68,11 +68,12 @@ def test_fit_recovers_the_axis_and_heading_offset() -> None:
     thigh, flex = _rich()
     pairs, j1, j2 = _hinge(thigh, flex, math.radians(70.0), seed=1)
     rel = _stats(pairs)
-    f1, f2, info = np.zeros(3), np.zeros(3), np.zeros(2)
+    f1, f2, info = np.zeros(3), np.zeros(3), np.zeros(3)
     variety = fit_relative(rel, f1, f2, info)
     assert variety > 0.05
     assert abs(math.degrees(info[0]) - 70.0) < 0.5
     assert info[1] == 1.0  # ψ̂ + π is no rigid-body mode here: the branch is left to the angle stage
+    assert abs(info[2]) < 1e-9  # the misfit of a noise-free hinge
     assert _line_error_deg(f1, j1) < 0.1
     assert _line_error_deg(f2, j2) < 0.1
     assert abs(relative_cost(rel, j1, j2)) < 1e-9
@@ -112,7 +113,7 @@ def test_fit_is_not_fooled_by_a_squat() -> None:
     flex = 1.6 * down  # shank forward by as much: knee up to 92°
     pairs, j1, j2 = _hinge(thigh, flex, 1.0, seed=3, noise_deg=2.0)
     rel = _stats(pairs)
-    f1, f2, info = np.zeros(3), np.zeros(3), np.zeros(2)
+    f1, f2, info = np.zeros(3), np.zeros(3), np.zeros(3)
     fit_relative(rel, f1, f2, info)
     assert abs(math.degrees(info[0]) - math.degrees(1.0)) < 3.0 and info[1] > 4.0  # the branch too
     assert _line_error_deg(f1, j1) < 3.0

@@ -169,6 +169,22 @@ def test_seated_extension_axis_without_magnetometer_with_soft_tissue() -> None:
         assert float(np.median(err[late])) < 7.0, (seed, float(np.median(err[late])))
 
 
+def test_squats_with_a_turned_magnetometer_and_soft_tissue() -> None:
+    """9D squats, soft tissue, one sensor's field turned 30-60° for a quarter of the motion.
+
+    The relative-orientation term assumes one heading offset over its memory; across the turn no
+    offset fits, and before its misfit was checked (< 2·10⁻³) the term pulled seeds 1 and 2 to an
+    axis 87-89° off (late RMSE 21.5° and 19.6°; BENCHMARKS.md, session 9).
+    """
+    for seed in (1, 2):
+        truth, result = _run(
+            seed, exercise="squats", mag_disturbance=True, soft_tissue=True, off_axis_deg=4.0
+        )
+        late = truth.t >= 10.0
+        err = _rmse(result.angle_deg[late] - truth.angle_deg[late], remove_offset=True)
+        assert err < 3.0, (seed, err)
+
+
 @pytest.mark.parametrize("magnetometer", [True, False])
 def test_planar_axis_within_a_degree_at_10_s(magnetometer: bool) -> None:
     """Squats, ideal hinge: the axis is within 1° of the truth 10 s after the motion starts.
