@@ -9,7 +9,10 @@ where the online filter ends. Each least-squares fit runs over all moving sample
 
 - `Seel`: ‖g1 × j1‖ − ‖g2 × j2‖ (heading-free);
 - `thesis, 9D heading`: eq. 3.5 with the 9D VQF orientations (the magnetometer gives the relative heading);
-- `own heading`: eq. 3.5 with the heading that lines up R1 j1 and R2 j2 (what the hybrid filter uses).
+- `own heading`: eq. 3.5 with the heading that lines up R1 j1 and R2 j2 (what the hybrid filter uses);
+- `relative orientation`: R1 j1 = Rz(ψ) R2 j2 with one ψ for all samples (pipeline.axis.relative's
+  fit, on the pipeline's orientations; heading-free like the two above, but with one nuisance
+  parameter instead of one per sample).
 
 Cells: the worse of the j1 / j2 errors against the true axis, degrees.
 """
@@ -25,6 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from pipeline import process
 from pipeline import quaternion as quat
 from pipeline.axis.particle_filter import AxisParams
+from pipeline.axis.relative import accumulate_relative, fit_relative, new_relative
 from pipeline.simulate import SimParams, simulate
 
 Arr = np.ndarray[Any, np.dtype[np.float64]]
@@ -85,8 +89,10 @@ def main() -> None:
     ap = AxisParams()
     starts = np.random.default_rng(0)
     print(f"# Offline axes, {exercise}, soft tissue, 9D (worse of j1/j2 error, deg)\n")
-    print("| seed | Seel LS | thesis LS, 9D heading | own-heading LS | particle filter, end |")
-    print("|---|---|---|---|---|")
+    print(
+        "| seed | Seel LS | thesis LS, 9D heading | own-heading LS | relative orientation | particle filter, end |"
+    )
+    print("|---|---|---|---|---|---|")
     for seed in range(n_seeds):
         sim = simulate(SimParams(exercise=exercise, soft_tissue=True), np.random.default_rng(seed))
         rec, tr = sim.recording, sim.truth
@@ -113,6 +119,12 @@ def main() -> None:
             assert best is not None
             j1, j2 = axes(best.x)
             cells.append(error_deg(j1, j2, tr.j1[-1], tr.j2[-1]))
+        rel = new_relative()
+        for k in np.flatnonzero(m):
+            accumulate_relative(rel, r1[k], r2[k], 1.0, 0.0)
+        f1, f2 = np.zeros(3), np.zeros(3)
+        fit_relative(rel, f1, f2, np.zeros(3))
+        cells.append(error_deg(f1, f2, tr.j1[-1], tr.j2[-1]))
         cells.append(error_deg(result.j1[-1], result.j2[-1], tr.j1[-1], tr.j2[-1]))
         print(f"| {seed} | " + " | ".join(f"{c:.1f}" for c in cells) + " |", flush=True)
 
