@@ -53,6 +53,7 @@ from pipeline.axis.moves import (
 )
 from pipeline.axis.refine import B_G1, B_G2, B_W, refine_seel, seel_window_cost
 from pipeline.axis.relative import (
+    R_W,
     accumulate_relative,
     fit_relative,
     new_relative,
@@ -118,7 +119,8 @@ C_ORI_OFFER_VAR = 47
 C_ORI_BRANCH = 48
 C_ORI_BRANCH_S = 49
 C_ORI_MAX_MIS = 50
-N_CFG = 51
+C_ORI_PRIOR = 51
+N_CFG = 52
 
 # --- indices into the float64 scalar state array ---
 S_T_MOTION = 0  # s of informative motion since (re)initialisation
@@ -259,6 +261,10 @@ class AxisParams:
     # (soft tissue + 4° off-axis: 3-8·10⁻⁴; a local field turning one 9D sensor's north by 30-60°
     # for a while, or a slipped sensor, give far more, and the term then pulled squats 90° off)
     orientation_max_misfit: float = 2e-3
+    # each particle's heading offset is pulled towards the fit's (a prior of this many times the
+    # statistics' weight, once the fit is trusted): without it a wrong pair finds a heading of its own
+    # in another mode of planar-ish motion and the relative orientation no longer rules it out
+    orientation_heading_prior: float = 0.3
 
     def __post_init__(self) -> None:
         if self.n_particles < 10:
@@ -325,6 +331,7 @@ class AxisParams:
         c[C_ORI_BRANCH] = self.orientation_branch_ratio
         c[C_ORI_BRANCH_S] = self.orientation_branch_min_s
         c[C_ORI_MAX_MIS] = self.orientation_max_misfit
+        c[C_ORI_PRIOR] = self.orientation_heading_prior
         return c
 
 
@@ -509,6 +516,9 @@ def _relative_move(
     sc[S_ORI_PSI] = info[0]
     sc[S_ORI_FLIP] = info[1]
     sc[S_ORI_MIS] = info[2]
+    trusted = _relative_trusted(cfg, sc, cfg[C_ORI_MIN_VAR]) and rel[R_W, 0, 0] >= cfg[C_ORI_BRANCH_S]
+    rel[R_W, 0, 1] = info[0]
+    rel[R_W, 0, 2] = cfg[C_ORI_PRIOR] * rel[R_W, 0, 0] if trusted else 0.0
     if not _relative_trusted(cfg, sc, cfg[C_ORI_OFFER_VAR]):
         return False
     if max(_axis_gap(c1, est[0]), _axis_gap(c2, est[1])) <= min_gap:

@@ -34,7 +34,8 @@ from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
 
-#: slices of the statistics array (4, 3, 3): A, B, C, and the total weight at [W, 0, 0] (s)
+#: slices of the statistics array (4, 3, 3): A, B, C, the total weight at [R_W, 0, 0] (s), and a
+#: prior on the heading offset: its centre ψ̂ (rad) at [R_W, 0, 1] and strength λ (s) at [R_W, 0, 2]
 R_A = 0
 R_B = 1
 R_C = 2
@@ -76,13 +77,34 @@ def _bilinear(m: FloatArray, u: FloatArray, i: int, v: FloatArray) -> float:
 
 
 @nb.njit(cache=True)
+def _best_heading(rel: FloatArray, a: float, b: float, c: float) -> tuple[float, float, float]:
+    """max over ψ and the sign s of j1 of s(a cos ψ + b sin ψ + c) + λ cos(ψ − ψ̂) (the prior of
+    [R_W, 0, 1:3]; λ = 0: none). Returns (the maximum, cos ψ, sin ψ) at the best ψ."""
+    lam = rel[R_W, 0, 2]
+    pc, ps = lam * math.cos(rel[R_W, 0, 1]), lam * math.sin(rel[R_W, 0, 1])
+    best, bc, bs = -1e300, 1.0, 0.0
+    for sg in (1.0, -1.0):
+        x, y = sg * a + pc, sg * b + ps
+        rho = math.sqrt(x * x + y * y)
+        if rho + sg * c > best:
+            best = rho + sg * c
+            if rho > 1e-12:
+                bc, bs = x / rho, y / rho
+            else:
+                bc, bs = 1.0, 0.0
+    return best, bc, bs
+
+
+@nb.njit(cache=True)
 def profile_headings(rel: FloatArray, p1: FloatArray, p2: FloatArray, hd: FloatArray) -> None:
     """Each particle's best heading offset over all data so far: hd[i] = (cos ψᵢ, sin ψᵢ, fitᵢ).
 
-    fitᵢ = (√(a² + b²) + |c|) / W in [0, 1] is the mean of |(R1 j1) · Rz(ψᵢ) R2 j2| (1: a perfect
-    hinge); with no data yet ψᵢ = 0 and fitᵢ = 1.
+    Without a prior, fitᵢ = (√(a² + b²) + |c|) / W in [0, 1] is the mean of |(R1 j1) · Rz(ψᵢ) R2 j2|
+    (1: a perfect hinge); a prior (λ > 0) pulls ψᵢ towards ψ̂ and fitᵢ includes its penalty. With
+    no data yet ψᵢ = 0 and fitᵢ = 1.
     """
     wt = rel[R_W, 0, 0]
+    lam = rel[R_W, 0, 2]
     for i in range(p1.shape[0]):
         if wt <= 0.0:
             hd[i, 0], hd[i, 1], hd[i, 2] = 1.0, 0.0, 1.0
@@ -90,14 +112,8 @@ def profile_headings(rel: FloatArray, p1: FloatArray, p2: FloatArray, hd: FloatA
         a = _bilinear(rel[R_A], p1, i, p2)
         b = _bilinear(rel[R_B], p1, i, p2)
         c = _bilinear(rel[R_C], p1, i, p2)
-        rho = math.sqrt(a * a + b * b)
-        if rho < 1e-12:
-            hd[i, 0], hd[i, 1] = 1.0, 0.0
-        elif c >= 0.0:
-            hd[i, 0], hd[i, 1] = a / rho, b / rho
-        else:  # the flipped j1 fits better: ψ + π
-            hd[i, 0], hd[i, 1] = -a / rho, -b / rho
-        hd[i, 2] = min(1.0, (rho + abs(c)) / wt)
+        best, hd[i, 0], hd[i, 1] = _best_heading(rel, a, b, c)
+        hd[i, 2] = min(1.0, (best - lam) / wt)
 
 
 @nb.njit(cache=True)
@@ -127,7 +143,8 @@ def relative_cost(rel: FloatArray, j1: FloatArray, j2: FloatArray) -> float:
     """Misfit of the unit pair (j1, j2) (3,) to all data so far: W − (√(a² + b²) + |c|), in s.
 
     W(1 − fit) with the best heading offset: the summed 1 − |cos θₜ| of the two views of the axis,
-    which is what ``orientation_loglik`` adds up sample by sample (times its scale / dt_ref).
+    which is what ``orientation_loglik`` adds up sample by sample (times its scale / dt_ref). With a
+    prior (λ > 0) it adds λ(1 − cos(ψ − ψ̂)) at the best ψ.
     """
     a = b = c = 0.0
     for r in range(3):
@@ -135,7 +152,8 @@ def relative_cost(rel: FloatArray, j1: FloatArray, j2: FloatArray) -> float:
         a += u * (rel[R_A, r, 0] * j2[0] + rel[R_A, r, 1] * j2[1] + rel[R_A, r, 2] * j2[2])
         b += u * (rel[R_B, r, 0] * j2[0] + rel[R_B, r, 1] * j2[1] + rel[R_B, r, 2] * j2[2])
         c += u * (rel[R_C, r, 0] * j2[0] + rel[R_C, r, 1] * j2[1] + rel[R_C, r, 2] * j2[2])
-    return float(rel[R_W, 0, 0] - (math.sqrt(a * a + b * b) + abs(c)))
+    best, _, _ = _best_heading(rel, a, b, c)
+    return float(rel[R_W, 0, 0] + rel[R_W, 0, 2] - best)
 
 
 @nb.njit(cache=True)
