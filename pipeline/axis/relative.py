@@ -32,6 +32,8 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
+from pipeline.axis.sphere import rotate
+
 FloatArray = NDArray[np.float64]
 
 #: slices of the statistics array (4, 3, 3): A, B, C, the total weight at [R_W, 0, 0] (s), and a
@@ -127,12 +129,8 @@ def orientation_loglik(
     gives a Gaussian in θ of std σ.
     """
     for i in range(p1.shape[0]):
-        ax = r1[0, 0] * p1[i, 0] + r1[0, 1] * p1[i, 1] + r1[0, 2] * p1[i, 2]
-        ay = r1[1, 0] * p1[i, 0] + r1[1, 1] * p1[i, 1] + r1[1, 2] * p1[i, 2]
-        az = r1[2, 0] * p1[i, 0] + r1[2, 1] * p1[i, 1] + r1[2, 2] * p1[i, 2]
-        bx = r2[0, 0] * p2[i, 0] + r2[0, 1] * p2[i, 1] + r2[0, 2] * p2[i, 2]
-        by = r2[1, 0] * p2[i, 0] + r2[1, 1] * p2[i, 1] + r2[1, 2] * p2[i, 2]
-        bz = r2[2, 0] * p2[i, 0] + r2[2, 1] * p2[i, 1] + r2[2, 2] * p2[i, 2]
+        ax, ay, az = rotate(r1, p1[i])
+        bx, by, bz = rotate(r2, p2[i])
         c, s = hd[i, 0], hd[i, 1]
         dot = ax * (c * bx - s * by) + ay * (s * bx + c * by) + az * bz
         out[i] -= scale * (1.0 - abs(dot))
