@@ -82,6 +82,7 @@ def run_block(
     p1: FloatArray, p2: FloatArray, logw: FloatArray, w: FloatArray, ll: FloatArray, anc: IntArray,
     tmp1: FloatArray, tmp2: FloatArray, est: FloatArray, m1: FloatArray, m2: FloatArray,
     dir1: FloatArray, dir2: FloatArray, buf: FloatArray, stat: FloatArray, rel: FloatArray, hd: FloatArray,
+    mr: FloatArray,
     kcfg: FloatArray, kst: FloatArray, zq: FloatArray, ev: FloatArray, rcfg: FloatArray, rst: FloatArray,
     t: FloatArray, g1: FloatArray, a1: FloatArray, g2: FloatArray, a2: FloatArray,
     q1: FloatArray, q2: FloatArray, mag: FloatArray, rng: np.random.Generator, out: FloatArray,
@@ -145,7 +146,7 @@ def run_block(
         if dt > 0.0:
             events |= axis_step(
                 acfg, asc, p1, p2, logw, w, ll, anc, tmp1, tmp2, est, m1, m2, dir1, dir2,
-                g1[k], g2[k], d1, d2, dt, rng, buf, r1, r2, rz, stat, mag_recent, rel, hd,
+                g1[k], g2[k], d1, d2, dt, rng, buf, r1, r2, rz, stat, mag_recent, rel, hd, mr,
             )  # fmt: skip
             if events & EV_REINIT:
                 note_reinitialisation(kst)

@@ -384,7 +384,7 @@ class KneePipeline:
         out = np.empty((t.shape[0], N_OUT))
         run_block(
             self._acfg, ax.sc, ax.p1, ax.p2, ax.logw, ax.w, ax.ll, ax.anc, ax.tmp1, ax.tmp2, ax.est,
-            ax.m1, ax.m2, ax.dir1, ax.dir2, ax.buf, ax.stat, ax.rel, ax.hd, self._kcfg, self._kst,
+            ax.m1, ax.m2, ax.dir1, ax.dir2, ax.buf, ax.stat, ax.rel, ax.hd, ax.mr, self._kcfg, self._kst,
             self._zq, self._ev, self._rcfg, self._rst,
             np.ascontiguousarray(t), np.ascontiguousarray(g1), np.ascontiguousarray(a1),
             np.ascontiguousarray(g2), np.ascontiguousarray(a2), np.ascontiguousarray(q1),

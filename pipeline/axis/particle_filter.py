@@ -15,7 +15,8 @@ What the thesis leaves open, handled here:
 - j and −j satisfy the constraint alike: the estimate is the principal eigenvector of Σ wᵢ jᵢ jᵢᵀ,
   power-iterated from the previous estimate so its sign is continuous over time;
 - convergence from nothing within seconds: an annealed (wider) likelihood for the first seconds of
-  motion and a warm start that injects particles around the dominant direction of each gyroscope;
+  motion and a warm start that injects particles around the dominant direction of the relative
+  angular rate (with both magnetometers) or of each gyroscope;
 - rate independence: the log-likelihood is scaled by dt / dt_ref, so evidence accrues per second,
   not per sample, at 40-300 Hz alike;
 - memory: a static-parameter filter forgets what resampling and roughening jitter away. The hinge in
@@ -62,7 +63,7 @@ from pipeline.axis.relative import (
     relative_cost,
 )
 from pipeline.axis.resampling import RESAMPLING_SCHEMES, effective_sample_size, resample
-from pipeline.axis.sphere import dominant_direction, draw_around, draw_uniform, principal_axis
+from pipeline.axis.sphere import dominant_direction, draw_around, draw_uniform, principal_axis, rotate
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -120,7 +121,8 @@ C_ORI_BRANCH = 48
 C_ORI_BRANCH_S = 49
 C_ORI_MAX_MIS = 50
 C_ORI_PRIOR = 51
-N_CFG = 52
+C_WARM_REL = 52
+N_CFG = 53
 
 # --- indices into the float64 scalar state array ---
 S_T_MOTION = 0  # s of informative motion since (re)initialisation
@@ -190,7 +192,17 @@ class AxisParams:
     divergence_min_motion_s: float = 4.0
     warm_fraction: float = 0.25
     warm_sigma_deg: float = 8.0
-    warm_min_dominance: float = 0.6
+    # the warm start seeds around a dominant direction only while the rate turns about one direction
+    # (dominance λmax/trace above this: off-axis rms rate below a third of the main one).
+    # With both magnetometers (one north) it is the relative rate g2 − R2ᵀR1 g1, which on a hinge is
+    # θ̇·j2 whatever the segments do; the pair (j1, j2) is seeded through today's relative orientation.
+    # Without them, each gyro's own rate: the knee's own turning, or in walking the hip's flexion,
+    # parallel to the knee (simulated walking: 0.95-0.99, 3-5° off the axis). In free leg motion the
+    # hip turns the thigh about several axes; its dominant direction then lies 70-90° off the knee at a
+    # dominance of 0.6-0.9, and particles seeded there won a second of soft-tissue wobble often enough
+    # to pull the estimate over
+    warm_min_dominance: float = 0.9
+    warm_relative: bool = True
     warm_tau_s: float = 2.0
     warm_window_s: float = 6.0
     converged_spread_deg: float = 5.0
@@ -301,6 +313,7 @@ class AxisParams:
         c[C_WARM_MIN_DOM] = self.warm_min_dominance
         c[C_WARM_TAU] = self.warm_tau_s
         c[C_WARM_WINDOW] = self.warm_window_s
+        c[C_WARM_REL] = 1.0 if self.warm_relative else 0.0
         c[C_CONV_SPREAD] = math.radians(self.converged_spread_deg)
         c[C_SCHEME] = RESAMPLING_SCHEMES[self.resampling]
         c[C_STILL_GYR] = self.still_gyro_rad_s
@@ -343,6 +356,8 @@ class AxisState:
         logw: (N,) log-weights; w: (N,) normalised weights.
         est: (2, 3) current estimate [j1, j2], unit, sign-continuous.
         m1, m2: (3, 3) decaying second moments of each gyro (rad²/s²), for the warm start.
+        mr: (3, 3) the same of the relative rate g2 − R2ᵀR1 g1 in sensor 2's frame (samples with
+            both magnetometers only).
         sc: (N_STATE,) scalars, see the S_* indices.
         buf: (W, 7) window of recent informative samples for the refinement: g1, g2 (rad/s), 1/σ.
         stat: (2, 12, 9) statistics of the thesis term for the moves, see ``pipeline.axis.moves``.
@@ -363,6 +378,7 @@ class AxisState:
         self.est = np.array([[1.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
         self.m1 = np.zeros((3, 3))
         self.m2 = np.zeros((3, 3))
+        self.mr = np.zeros((3, 3))
         self.dir1 = np.zeros(3)
         self.dir2 = np.zeros(3)
         self.sc = np.zeros(N_STATE)
@@ -443,7 +459,9 @@ def _roughen(p: FloatArray, sigma: float, rng: np.random.Generator) -> None:
 
 
 @nb.njit(cache=True)
-def _update_moment(m: FloatArray, g: FloatArray, a: float) -> None:
+def _update_moment(m: FloatArray, g0: float, g1: float, g2: float, a: float) -> None:
+    """Decaying second moment m (3, 3) += a·(g gᵀ − m) of the vector (g0, g1, g2)."""
+    g = (g0, g1, g2)
     for r in range(3):
         for c in range(3):
             m[r, c] += a * (g[r] * g[c] - m[r, c])
@@ -639,7 +657,7 @@ def axis_step(
     m1: FloatArray, m2: FloatArray, dir1: FloatArray, dir2: FloatArray,
     g1: FloatArray, g2: FloatArray, d1: FloatArray, d2: FloatArray, dt: float,
     rng: np.random.Generator, buf: FloatArray, r1: FloatArray, r2: FloatArray, rz: FloatArray,
-    stat: FloatArray, mag_heading: bool, rel: FloatArray, hd: FloatArray,
+    stat: FloatArray, mag_heading: bool, rel: FloatArray, hd: FloatArray, mr: FloatArray,
 ) -> int:  # fmt: skip
     """One sample: likelihood update, ESS-triggered resampling + roughening, divergence, estimate.
 
@@ -665,8 +683,18 @@ def axis_step(
     n = p1.shape[0]
 
     a_warm = min(1.0, dt / cfg[C_WARM_TAU])
-    _update_moment(m1, g1, a_warm)
-    _update_moment(m2, g2, a_warm)
+    _update_moment(m1, g1[0], g1[1], g1[2], a_warm)
+    _update_moment(m2, g2[0], g2[1], g2[2], a_warm)
+    if mag_heading:
+        # relative rate in sensor 2's frame, g2 − R2ᵀR1 g1 (both in the magnetometers' north)
+        u0, u1, u2 = rotate(r1, g1)
+        _update_moment(
+            mr,
+            g2[0] - (r2[0, 0] * u0 + r2[1, 0] * u1 + r2[2, 0] * u2),
+            g2[1] - (r2[0, 1] * u0 + r2[1, 1] * u1 + r2[2, 1] * u2),
+            g2[2] - (r2[0, 2] * u0 + r2[1, 2] * u1 + r2[2, 2] * u2),
+            a_warm,
+        )
 
     t_motion = sc[S_T_MOTION]
     rate = 0.5 * (n1 + n2)
@@ -756,6 +784,10 @@ def axis_step(
         and sc[S_DIV] > cfg[C_DIV_RATIO] * baseline
     ):
         initialise(p1, p2, logw, w, est, sc, stat, rel, hd, rng)
+        # the gyros' second moments are in the old mounting's frame as well
+        m1[:, :] = 0.0
+        m2[:, :] = 0.0
+        mr[:, :] = 0.0
         sc[S_REINITS] += 1.0
         return EV_REINIT
 
@@ -795,20 +827,31 @@ def axis_step(
                 refresh(stat, 0.0)  # S at the magnetometers' own heading
             sc[S_MH_TRIED] += n
             sc[S_MH_ACCEPTED] += metropolis_correct(stat, p1, p2, tmp1, tmp2, rng, use_moves, rel, mh_scale)
-        # warm start: during the first seconds, re-seed a share around each gyro's dominant direction
+        # warm start: during the first seconds, re-seed a share around the dominant direction of the
+        # relative rate (both magnetometers) or of each gyro (see AxisParams.warm_min_dominance)
         if sc[S_T_MOTION] < cfg[C_WARM_WINDOW]:
-            sc[S_DOM1] = dominant_direction(m1, dir1)
-            sc[S_DOM2] = dominant_direction(m2, dir2)
-            use1 = sc[S_DOM1] > cfg[C_WARM_MIN_DOM]
-            use2 = sc[S_DOM2] > cfg[C_WARM_MIN_DOM]
-            if use1 or use2:
-                n_warm = int(cfg[C_WARM_FRAC] * n)
+            n_warm = int(cfg[C_WARM_FRAC] * n)
+            if cfg[C_WARM_REL] != 0.0 and mag_heading and dominant_direction(mr, dir2) > cfg[C_WARM_MIN_DOM]:
+                # the relative rate's direction is j2; j1 the same line through today's R1ᵀR2
+                w0, w1, w2 = rotate(r2, dir2)
+                for k in range(3):
+                    dir1[k] = r1[0, k] * w0 + r1[1, k] * w1 + r1[2, k] * w2
                 for _k in range(n_warm):
                     i = int(rng.random() * n) % n
-                    if use1:
-                        draw_around(p1, i, dir1, cfg[C_WARM_SIGMA], rng)
-                    if use2:
-                        draw_around(p2, i, dir2, cfg[C_WARM_SIGMA], rng)
+                    draw_around(p1, i, dir1, cfg[C_WARM_SIGMA], rng)
+                    draw_around(p2, i, dir2, cfg[C_WARM_SIGMA], rng)
+            else:
+                sc[S_DOM1] = dominant_direction(m1, dir1)
+                sc[S_DOM2] = dominant_direction(m2, dir2)
+                use1 = sc[S_DOM1] > cfg[C_WARM_MIN_DOM]
+                use2 = sc[S_DOM2] > cfg[C_WARM_MIN_DOM]
+                if use1 or use2:
+                    for _k in range(n_warm):
+                        i = int(rng.random() * n) % n
+                        if use1:
+                            draw_around(p1, i, dir1, cfg[C_WARM_SIGMA], rng)
+                        if use2:
+                            draw_around(p2, i, dir2, cfg[C_WARM_SIGMA], rng)
         sc[S_RESAMPLES] += 1.0
         events |= EV_RESAMPLED
         iterations = 8

@@ -206,3 +206,28 @@ def test_flexion_sign_survives_a_slip_over_seeds() -> None:
         after = truth.t >= 42.0
         err = result.angle_deg[after] - truth.angle_deg[after]
         assert _rmse(err, remove_offset=True) < 2.0, seed
+
+
+@pytest.mark.parametrize("magnetometer", [True, False])
+def test_slip_keeps_the_extended_knee_zero_over_seeds(magnetometer: bool) -> None:
+    """The offset before and after a slip agrees within a few degrees on every seed (4.6° and 8.4°
+    on 5766a5e, whose warm start after the slip used the gyros' second moments of the old mounting)."""
+    for seed in range(6):
+        truth, result = _run(
+            seed, exercise="walking", duration_s=60.0, slip_at_s=30.0, magnetometer=magnetometer
+        )
+        err = result.angle_deg - truth.angle_deg
+        before = float(np.mean(err[(truth.t >= 10.0) & (truth.t < 30.0)]))
+        after = float(np.mean(err[truth.t >= 40.0]))
+        assert abs(after - before) < 3.5, (seed, before, after)
+
+
+def test_short_free_motion_with_soft_tissue_and_magnetometers() -> None:
+    """12 s of free leg motion: the warm start seeds the relative rate's direction (a hinge turns
+    about j2 relative to the thigh whatever the hip does), not each gyro's, whose dominant direction
+    lies 70-90° off the knee here (whole-recording RMSE 15.4° and 8.1° on seeds 0 and 2 on 5766a5e;
+    1.5, 1.4, 3.4, 1.2° now)."""
+    for seed in range(4):
+        truth, result = _run(seed, exercise="free", duration_s=12.0, soft_tissue=True, off_axis_deg=4.0)
+        err = result.angle_deg - truth.angle_deg
+        assert _rmse(err, remove_offset=True) < 4.0, seed
