@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import base64
 import multiprocessing as mp
 import os
 import platform
@@ -50,6 +49,10 @@ import httpx
 import numpy as np
 import orjson
 import websockets
+from websockets.client import ClientProtocol
+from websockets.frames import Frame, Opcode
+from websockets.protocol import State
+from websockets.uri import parse_uri
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -127,31 +130,6 @@ class Stalled:
     errors: int = 0
 
 
-def _frames(buf: bytearray) -> list[tuple[int, bytes]]:
-    """Take the complete (unmasked, unfragmented) server frames off the front of ``buf``."""
-    out = []
-    while len(buf) >= 2:
-        n, off = buf[1] & 0x7F, 2
-        if n == 126:
-            if len(buf) < 4:
-                break
-            n, off = struct.unpack_from("!H", buf, 2)[0], 4
-        elif n == 127:
-            if len(buf) < 10:
-                break
-            n, off = struct.unpack_from("!Q", buf, 2)[0], 10
-        if len(buf) < off + n:
-            break
-        out.append((buf[0] & 0x0F, bytes(buf[off : off + n])))
-        del buf[: off + n]
-    return out
-
-
-def _pong(payload: bytes) -> bytes:
-    mask = os.urandom(4)
-    return bytes([0x8A, 0x80 | len(payload)]) + mask + bytes(b ^ mask[i % 4] for i, b in enumerate(payload))
-
-
 async def _stalled(url: str, st: Stalled, t_end: float, stall_s: float) -> None:
     """A viewer whose TCP window closes: a raw socket with a 4 KiB ``SO_RCVBUF`` and an Ethernet MSS (set
     before connecting; over loopback's ~64 KiB MSS the kernel grows the server's send buffer to 4 MiB and
@@ -168,23 +146,20 @@ async def _stalled(url: str, st: Stalled, t_end: float, stall_s: float) -> None:
     sock.setblocking(False)
     try:
         await loop.sock_connect(sock, (u.hostname, u.port))
-        key = base64.b64encode(os.urandom(16)).decode()
-        await loop.sock_sendall(
-            sock,
-            (
-                f"GET {u.path}?{u.query} HTTP/1.1\r\nHost: {u.netloc}\r\nUpgrade: websocket\r\n"
-                f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n"
-            ).encode(),
-        )
-        head = b""
-        while not head.endswith(b"\r\n\r\n"):  # byte by byte: nothing past the 101 leaves the kernel
+        # websockets' own protocol, sans I/O, over this socket: the handshake, frame parsing and pongs
+        proto = ClientProtocol(parse_uri(url), max_size=None)
+        proto.send_request(proto.connect())
+        for data in proto.data_to_send():
+            await loop.sock_sendall(sock, data)
+        while proto.state is State.CONNECTING:  # byte by byte: nothing past the 101 leaves the kernel
             byte = await asyncio.wait_for(loop.sock_recv(sock, 1), timeout=30)
             if not byte:
                 raise OSError("closed during the handshake")
-            head += byte
-        if not head.startswith(b"HTTP/1.1 101"):
-            raise OSError(head.decode(errors="replace").splitlines()[0])
-        buf, last = bytearray(), -1
+            proto.receive_data(byte)
+        if proto.state is not State.OPEN:
+            raise OSError(f"handshake failed: {proto.handshake_exc}")
+        proto.events_received()  # the 101 response
+        last = -1
         while time.time() < t_end:
             await asyncio.sleep(min(stall_s, max(0.0, t_end - time.time())))
             st.stalls += 1
@@ -195,9 +170,11 @@ async def _stalled(url: str, st: Stalled, t_end: float, stall_s: float) -> None:
                 if not chunk:
                     raise OSError("server closed the connection")
                 got += len(chunk)
-                buf.extend(chunk)
-                for opcode, payload in _frames(buf):
-                    if opcode == 0x2 and payload[:4] == wire.TAG_ANGLES:
+                proto.receive_data(chunk)
+                for frame in proto.events_received():
+                    assert isinstance(frame, Frame)
+                    payload = bytes(frame.data)
+                    if frame.opcode is Opcode.BINARY and payload[:4] == wire.TAG_ANGLES:
                         rec = wire.decode_angles(payload)
                         idx = rec["index"].astype(np.int64)
                         if last >= 0 and idx[0] > last + 1:
@@ -206,17 +183,18 @@ async def _stalled(url: str, st: Stalled, t_end: float, stall_s: float) -> None:
                         st.frames += len(idx)
                         last = int(idx[-1])
                         live = live or time.time() - float(rec["t_wall"][-1]) < 1.0
-                    elif opcode == 0x1:
+                    elif frame.opcode is Opcode.TEXT:
                         body = orjson.loads(payload)
                         if body.get("type") == "status" and "viewer" in body:
                             st.dropped_messages = body["viewer"]["dropped_messages"]
                             st.dropped_frames = body["viewer"]["dropped_frames"]
                             counted = live
-                    elif opcode == 0x9:
-                        await loop.sock_sendall(sock, _pong(payload))
-                    elif opcode == 0x8:
-                        st.close_code = struct.unpack("!H", payload[:2])[0] if len(payload) >= 2 else 1005
+                    elif frame.opcode is Opcode.CLOSE:
+                        st.close_code = proto.close_rcvd.code if proto.close_rcvd else 1005
                         raise OSError(f"server closed the WebSocket ({st.close_code})")
+                for data in proto.data_to_send():  # pongs to the server's keepalive pings
+                    if data:
+                        await loop.sock_sendall(sock, data)
             st.bytes_in += got
             st.blocked_after.append(gap_at)
     except (OSError, TimeoutError):

@@ -19,11 +19,8 @@ reconnect, while the reading viewer of the same session stays connected.
 from __future__ import annotations
 
 import asyncio
-import base64
 import fcntl
-import hashlib
 import itertools
-import os
 import socket
 import struct
 import termios
@@ -37,12 +34,15 @@ import httpx
 import numpy as np
 import orjson
 import websockets
+from websockets.client import ClientProtocol
+from websockets.frames import Frame, Opcode
+from websockets.protocol import State
+from websockets.uri import parse_uri
 
 from app.services import wire
 from tests.e2e.conftest import LiveServer, run_server
 
 TARGET = 1200  # frames 0..1199: 12 s of the 100 Hz session
-WS_GUID = "258EAFA5-E914-47DA-95CA-C5AB0DC85B11"
 
 
 @dataclass
@@ -71,9 +71,12 @@ async def _read(url: str, out: Reader, *, timeout_s: float = 90.0) -> None:
                     return
 
 
-async def _handshake(url: str) -> socket.socket:
+async def _handshake(url: str) -> tuple[socket.socket, ClientProtocol]:
     """Open a raw socket with a tiny receive buffer and complete the WebSocket handshake on it, reading
-    the server's answer byte by byte so that not one byte past the 101 response leaves the kernel."""
+    the server's answer byte by byte so that not one byte past the 101 response leaves the kernel.
+
+    Returns the socket and websockets' own protocol state machine (sans I/O) that parsed the
+    handshake and parses the frames that follow: the socket's reads stay in the test's hands."""
     u = urlsplit(url)
     assert u.hostname is not None and u.port is not None
     sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
@@ -85,44 +88,25 @@ async def _handshake(url: str) -> socket.socket:
     sock.setblocking(False)
     loop = asyncio.get_running_loop()
     await loop.sock_connect(sock, (u.hostname, u.port))
-    key = base64.b64encode(os.urandom(16)).decode()
-    request = (
-        f"GET {u.path}?{u.query} HTTP/1.1\r\nHost: {u.netloc}\r\nUpgrade: websocket\r\n"
-        f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n"
-    )  # no Sec-WebSocket-Extensions: the server sends it uncompressed, the most bytes per frame
-    await loop.sock_sendall(sock, request.encode())
-    head = b""
-    while not head.endswith(b"\r\n\r\n"):
+    # no extensions offered: the server sends uncompressed, the most bytes per frame
+    proto = ClientProtocol(parse_uri(url), max_size=None)
+    proto.send_request(proto.connect())
+    for data in proto.data_to_send():
+        await loop.sock_sendall(sock, data)
+    while proto.state is State.CONNECTING:
         byte = await asyncio.wait_for(loop.sock_recv(sock, 1), timeout=30)
-        assert byte, f"server closed during the handshake: {head!r}"
-        head += byte
-    assert head.startswith(b"HTTP/1.1 101"), head
-    accept = base64.b64encode(hashlib.sha1((key + WS_GUID).encode()).digest()).decode()
-    assert accept.encode() in head, head
-    return sock
+        assert byte, "server closed during the handshake"
+        proto.receive_data(byte)
+    assert proto.state is State.OPEN, proto.handshake_exc  # a 101 with the right Sec-WebSocket-Accept
+    proto.events_received()  # the response
+    return sock, proto
 
 
-def _frames(buf: bytearray) -> list[tuple[int, bytes]]:
-    """Take the complete (unmasked, unfragmented) server frames off the front of ``buf``."""
-    out = []
-    while len(buf) >= 2:
-        b0, b1 = buf[0], buf[1]
-        assert b0 & 0x80 and b0 & 0x0F != 0, "fragmented frame"
-        assert not b1 & 0x80, "a server frame must not be masked"
-        n, off = b1 & 0x7F, 2
-        if n == 126:
-            if len(buf) < 4:
-                break
-            n, off = struct.unpack_from("!H", buf, 2)[0], 4
-        elif n == 127:
-            if len(buf) < 10:
-                break
-            n, off = struct.unpack_from("!Q", buf, 2)[0], 10
-        if len(buf) < off + n:
-            break
-        out.append((b0 & 0x0F, bytes(buf[off : off + n])))
-        del buf[: off + n]
-    return out
+def _received(proto: ClientProtocol, chunk: bytes) -> list[Frame]:
+    """The server frames completed by ``chunk`` (a protocol error, e.g. a masked frame, fails the test)."""
+    proto.receive_data(chunk)
+    assert proto.parser_exc is None, proto.parser_exc
+    return [f for f in proto.events_received() if isinstance(f, Frame)]
 
 
 @dataclass
@@ -134,11 +118,12 @@ class Stalled:
     statuses: list[dict[str, Any]] = field(default_factory=list)
 
 
-async def _drain(sock: socket.socket, out: Stalled, *, timeout_s: float = 20.0) -> None:
+async def _drain(
+    sock: socket.socket, proto: ClientProtocol, out: Stalled, *, timeout_s: float = 20.0
+) -> None:
     """Read what the stalled viewer missed, until it is live again and a status message came after it."""
     out.queued_at_resume = struct.unpack("i", fcntl.ioctl(sock, termios.FIONREAD, b"\0\0\0\0"))[0]
     loop = asyncio.get_running_loop()
-    buf = bytearray()
     last = -1
     live = False
     end = time.monotonic() + timeout_s
@@ -150,22 +135,22 @@ async def _drain(sock: socket.socket, out: Stalled, *, timeout_s: float = 20.0) 
         if not chunk:
             return
         out.bytes_in += len(chunk)
-        buf.extend(chunk)
-        for opcode, payload in _frames(buf):
-            if opcode == 0x2 and payload[:4] == wire.TAG_ANGLES:
+        for frame in _received(proto, chunk):
+            payload = bytes(frame.data)
+            if frame.opcode is Opcode.BINARY and payload[:4] == wire.TAG_ANGLES:
                 idx = wire.decode_angles(payload)["index"].astype(np.int64)
                 if out.bytes_before_gap == 0 and last >= 0 and idx[0] > last + 1:
                     out.bytes_before_gap = out.bytes_in - len(chunk)
                 out.indices.append(idx)
                 last = int(idx[-1])
                 live = live or last >= TARGET
-            elif opcode == 0x1:
+            elif frame.opcode is Opcode.TEXT:
                 body = orjson.loads(payload)
                 if body.get("type") == "status":
                     out.statuses.append(body)
                     if live and body.get("viewer", {}).get("dropped_messages", 0) > 0:
                         return
-            elif opcode == 0x8:
+            elif frame.opcode is Opcode.CLOSE:
                 return
 
 
@@ -188,7 +173,7 @@ def test_stalled_viewer_does_not_slow_the_others(live_server: LiveServer) -> Non
 
     async def run() -> tuple[list[Reader], Stalled, list[tuple[float, int]], dict[str, Any]]:
         async with httpx.AsyncClient(base_url=live_server.base, headers=live_server.headers, timeout=30) as c:
-            sock = await _handshake(url)
+            sock, proto = await _handshake(url)
             try:
                 readers = [Reader(), Reader()]
                 tasks = [asyncio.create_task(_read(url, rd)) for rd in readers]
@@ -202,7 +187,7 @@ def test_stalled_viewer_does_not_slow_the_others(live_server: LiveServer) -> Non
                 stop.set()
                 await poller
                 stalled = Stalled()
-                await _drain(sock, stalled)  # the session still runs: the viewer catches up to live
+                await _drain(sock, proto, stalled)  # the session still runs: the viewer catches up to live
             finally:
                 sock.close()
             stopped = (await c.post(f"/api/sessions/{sid}/stop")).json()
@@ -252,10 +237,11 @@ def test_stalled_viewer_does_not_slow_the_others(live_server: LiveServer) -> Non
 STALL_CLOSE_S = 2.0
 
 
-async def _until_closed(sock: socket.socket, *, timeout_s: float = 60.0) -> tuple[int | None, str, int]:
+async def _until_closed(
+    sock: socket.socket, proto: ClientProtocol, *, timeout_s: float = 60.0
+) -> tuple[int | None, str, int]:
     """Read everything the server sent the stalled viewer; returns (close code, reason, frames before it)."""
     loop = asyncio.get_running_loop()
-    buf = bytearray()
     frames = 0
     end = time.monotonic() + timeout_s
     while (left := end - time.monotonic()) > 0:
@@ -265,13 +251,12 @@ async def _until_closed(sock: socket.socket, *, timeout_s: float = 60.0) -> tupl
             break
         if not chunk:
             break
-        buf.extend(chunk)
-        for opcode, payload in _frames(buf):
-            if opcode == 0x2 and payload[:4] == wire.TAG_ANGLES:
-                frames += len(wire.decode_angles(payload))
-            elif opcode == 0x8:
-                code = struct.unpack("!H", payload[:2])[0] if len(payload) >= 2 else None
-                return code, payload[2:].decode(), frames
+        for frame in _received(proto, chunk):
+            if frame.opcode is Opcode.BINARY and frame.data[:4] == wire.TAG_ANGLES:
+                frames += len(wire.decode_angles(bytes(frame.data)))
+            elif frame.opcode is Opcode.CLOSE:
+                close = proto.close_rcvd
+                return (close.code, close.reason, frames) if close else (None, "", frames)
     return None, "", frames
 
 
@@ -293,7 +278,7 @@ def test_a_viewer_that_stays_behind_is_closed_with_4408_and_can_reconnect(tmp_pa
 
                 reader = Reader()
                 async with websockets.connect(url, max_size=None) as ws:
-                    sock = await _handshake(url)
+                    sock, proto = await _handshake(url)
                     try:
                         counts = [await viewers()]  # both subscribed
                         end = time.monotonic() + 60
@@ -306,7 +291,7 @@ def test_a_viewer_that_stays_behind_is_closed_with_4408_and_can_reconnect(tmp_pa
                                 reader.indices.append(wire.decode_angles(msg)["index"].astype(np.int64))
                                 if len(reader.indices) % 5 == 0:
                                     counts.append(await viewers())
-                        closed = await _until_closed(sock)
+                        closed = await _until_closed(sock, proto)
                     finally:
                         sock.close()
                     await ws.send('{"type": "ping"}')  # the reading viewer is still connected
