@@ -22,6 +22,8 @@ cases: list[dict[str, Any]] = [
     dict(rate_hz=125.0),
     dict(irregular_dt=True),
     dict(mag_disturbance=True),
+    dict(mag_heading_offset_deg=40.0),
+    dict(mag_heading_offset_deg=150.0),
     dict(duration_s=12.0),
     dict(duration_s=12.0, magnetometer=False),
     dict(rate_hz=40.0, magnetometer=False, irregular_dt=True),

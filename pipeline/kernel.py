@@ -35,6 +35,7 @@ from pipeline.angle import (
 )
 from pipeline.axis.model import THESIS
 from pipeline.axis.particle_filter import (
+    C_MH_OBS_MIN,
     C_MODEL,
     C_ORI_BRANCH,
     C_ORI_BRANCH_S,
@@ -42,6 +43,8 @@ from pipeline.axis.particle_filter import (
     C_ORI_MIN_VAR,
     EV_REINIT,
     S_CONVERGED,
+    S_MH_OBS,
+    S_MH_PSI,
     S_ORI_FLIP,
     S_ORI_MIS,
     S_ORI_PSI,
@@ -56,6 +59,14 @@ from pipeline.rom import R_MAX, R_MIN, R_REPS, rom_restart, rom_step
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+
+MAG_REFUTED_RAD = math.radians(45.0)  # see run_block: the magnetometers' relative heading is refuted
+
+
+@nb.njit(cache=True)
+def _wrap_pi(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
 
 # output columns of run_block
 O_ANGLE = 0
@@ -116,6 +127,21 @@ def run_block(
         if mag[k] != 0.0:
             kst[A_MAG_T] = t[k]
         mag_recent = t[k] - kst[A_MAG_T] < 1.0
+        # the magnetometers' relative heading as the hinge sees it: the gyros' fit of it (where they
+        # can see it) or the relative-orientation fit (where it is decisive). Off by more than
+        # MAG_REFUTED_RAD, their north is not one north (a local field, a magnet near one sensor,
+        # from the first sample on): the angle stage then treats the recording as 6D, and a preference
+        # for δ ≈ 0 no longer picks the wrong branch past 90°
+        decisive_fit = (
+            rel[R_W, 0, 0] >= acfg[C_ORI_BRANCH_S]
+            and asc[S_ORI_VAR] > acfg[C_ORI_MIN_VAR]
+            and asc[S_ORI_MIS] < acfg[C_ORI_MAX_MIS]
+            and asc[S_ORI_FLIP] > acfg[C_ORI_BRANCH]
+        )
+        refuted = (asc[S_MH_OBS] > acfg[C_MH_OBS_MIN] and abs(asc[S_MH_PSI]) > MAG_REFUTED_RAD) or (
+            decisive_fit and abs(_wrap_pi(asc[S_ORI_PSI])) > MAG_REFUTED_RAD
+        )
+        mag_ok = mag_recent and not refuted
         axis_ok = (
             asc[S_CONVERGED] != 0.0
             or max(asc[S_SPREAD1], asc[S_SPREAD2]) < AXIS_OK_FACTOR * kcfg[K_CONV_HINT]
@@ -123,18 +149,10 @@ def run_block(
         # the relative-orientation fit's heading, branch included, where it is decisive: on seconds
         # of data (just after a re-initialisation a fit on half a second of walking can look like
         # a squat's rigid-body mode), and without magnetometers (with them their north decides)
-        psi_fit = math.nan
-        if (
-            not mag_recent
-            and rel[R_W, 0, 0] >= acfg[C_ORI_BRANCH_S]
-            and asc[S_ORI_VAR] > acfg[C_ORI_MIN_VAR]
-            and asc[S_ORI_MIS] < acfg[C_ORI_MAX_MIS]
-            and asc[S_ORI_FLIP] > acfg[C_ORI_BRANCH]
-        ):
-            psi_fit = asc[S_ORI_PSI]
+        psi_fit = asc[S_ORI_PSI] if decisive_fit and not mag_ok else math.nan
         events |= heading_and_branch(
             kcfg, kst, r1, r2, est[0], est[1], g1[k], g2[k], dt, not still, asc[S_CONVERGED] != 0.0,
-            mag_recent, work, q1[k], ev, axis_ok, a1[k], a2[k], jrow, psi_fit,
+            mag_ok, work, q1[k], ev, axis_ok, a1[k], a2[k], jrow, psi_fit,
         )  # fmt: skip
         rotz_matrix(kst[A_DELTA_FULL], rz)
         if thesis:

@@ -831,7 +831,14 @@ def axis_step(
         # relative rate (both magnetometers) or of each gyro (see AxisParams.warm_min_dominance)
         if sc[S_T_MOTION] < cfg[C_WARM_WINDOW]:
             n_warm = int(cfg[C_WARM_FRAC] * n)
-            if cfg[C_WARM_REL] != 0.0 and mag_heading and dominant_direction(mr, dir2) > cfg[C_WARM_MIN_DOM]:
+            # (not while the gyros see the magnetometers' relative heading off: a local field)
+            mag_refuted = sc[S_MH_OBS] > cfg[C_MH_OBS_MIN] and abs(sc[S_MH_PSI]) > cfg[C_MH_GATE]
+            if (
+                cfg[C_WARM_REL] != 0.0
+                and mag_heading
+                and not mag_refuted
+                and dominant_direction(mr, dir2) > cfg[C_WARM_MIN_DOM]
+            ):
                 # the relative rate's direction is j2; j1 the same line through today's R1ᵀR2
                 w0, w1, w2 = rotate(r2, dir2)
                 for k in range(3):

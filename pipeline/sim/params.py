@@ -34,6 +34,9 @@ class SimParams:
         field_ut, field_dip_deg: Earth field norm (µT) and dip (deg, field pointing down at +dip).
         mag_disturbance: a stretch of the motion (about a quarter) where one sensor's field is rotated
             about the vertical and gets a local field that changes norm and dip.
+        mag_heading_offset_deg: sensor 2's magnetometer sees north turned by this about the vertical
+            for the whole recording (a local field, a magnet in the strap): both sensors deliver, the
+            field's norm and dip are right, and their relative heading is wrong from the first sample.
         soft_tissue: wobble of each sensor on its bone: 1-3° and 2-6 mm at 0.5-3 Hz plus 0.2-0.4° and
             0.3 mm of 5-15 Hz skin vibration.
         off_axis_deg: ab/adduction and internal/external rotation (deg at 90° flexion) coupled to flexion.
@@ -57,6 +60,7 @@ class SimParams:
     field_ut: float = 49.0
     field_dip_deg: float = 60.0
     mag_disturbance: bool = False
+    mag_heading_offset_deg: float = 0.0
     soft_tissue: bool = False
     off_axis_deg: float = 0.0
     slip_at_s: float | None = None
@@ -88,5 +92,7 @@ class SimParams:
             raise bad("field_ut", "must be > 0")
         if not 0 <= abs(self.off_axis_deg) <= 20:
             raise bad("off_axis_deg", "must be within ±20 deg")
+        if not abs(self.mag_heading_offset_deg) <= 180:
+            raise bad("mag_heading_offset_deg", "must be within ±180 deg")
         if self.slip_at_s is not None and not self.slip_at_s > 0:
             raise bad("slip_at_s", "must be > 0 or None")

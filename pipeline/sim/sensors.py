@@ -91,6 +91,7 @@ class World:
     bias2: FloatArray
     wobble: tuple[tuple[SineSum | _Sum2, ...], ...] | None  # per sensor: 3 rotation (rad) + 3 translation (m)
     m_earth: FloatArray  # (3,) µT
+    m_earth2: FloatArray  # (3,) µT, the field sensor 2 sees (turned by SimParams.mag_heading_offset_deg)
 
     def mount2(self, t: FloatArray) -> FloatArray:
         """R_shank_sensor2 at global times t, (M, 3, 3)."""
@@ -169,6 +170,7 @@ def make_world(params: SimParams, rng_mount: np.random.Generator, rng_slip: np.r
         bias2=bias2,
         wobble=wobble,
         m_earth=params.field_ut * field_direction(params),
+        m_earth2=rot_z(params.mag_heading_offset_deg * _DEG) @ (params.field_ut * field_direction(params)),
     )
 
 
@@ -246,12 +248,14 @@ def measure(
         p_dd = (p[2 * n : 3 * n] - 2.0 * p[n : 2 * n] + p[:n]) / (h * h)
         R0T = np.swapaxes(R0, -1, -2)
         acc = np.einsum("mij,mj->mi", R0T, p_dd + np.array([0.0, 0.0, GRAVITY_M_S2]))
-        m_earth = np.broadcast_to(world.m_earth, (n, 3))
+        field = world.m_earth if k == 0 else world.m_earth2
+        m_earth = np.broadcast_to(field, (n, 3))
+        mag_disturbed[:, k] = not np.array_equal(field, world.m_earth)
         if disturbance is not None and disturbance.sensor == k:
             wgt = disturbance.weight(t - t_start)
-            m_earth = np.einsum("mij,j->mi", rot_z(wgt * disturbance.yaw), world.m_earth)
+            m_earth = np.einsum("mij,j->mi", rot_z(wgt * disturbance.yaw), field)
             m_earth = m_earth + wgt[:, None] * disturbance.local
-            mag_disturbed[:, k] = wgt > 0.0
+            mag_disturbed[:, k] |= wgt > 0.0
         signals[f"gyr{k + 1}"] = gyr
         signals[f"acc{k + 1}"] = acc
         signals[f"mag{k + 1}"] = np.einsum("mij,mj->mi", R0T, m_earth)

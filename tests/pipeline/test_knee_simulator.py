@@ -231,3 +231,14 @@ def test_short_free_motion_with_soft_tissue_and_magnetometers() -> None:
         truth, result = _run(seed, exercise="free", duration_s=12.0, soft_tissue=True, off_axis_deg=4.0)
         err = result.angle_deg - truth.angle_deg
         assert _rmse(err, remove_offset=True) < 4.0, seed
+
+
+def test_squats_with_one_magnetometer_turned_150_degrees_from_the_start() -> None:
+    """Both magnetometers deliver, with sane norm and dip, but sensor 2's north is 150° off for the
+    whole recording. The magnetometers' preferred branch (δ ≈ 0) is then the wrong one; once the
+    relative-orientation fit decisively sees the hinge heading 150° away, the angle stage must stop
+    trusting it (late RMSE 40-44° on 5f517aa)."""
+    for seed in range(3):
+        truth, result = _run(seed, exercise="squats", mag_heading_offset_deg=150.0)
+        late = truth.t >= 10.0
+        assert _rmse(result.angle_deg[late] - truth.angle_deg[late]) < 4.0, seed

@@ -249,6 +249,20 @@ def test_mag_disturbance_changes_heading_norm_and_dip_of_one_sensor() -> None:
     np.testing.assert_allclose(np.linalg.norm(other, axis=1), 49.0, atol=1e-9)
 
 
+def test_mag_heading_offset_turns_sensor_2s_north_from_the_first_sample() -> None:
+    s = sim(11, exercise="squats", mag_heading_offset_deg=150.0)
+    assert s.recording.mag1 is not None and s.recording.mag2 is not None
+    m1 = rotate(s.truth.q1, s.recording.mag1)
+    m2 = rotate(s.truth.q2, s.recording.mag2)
+    for m in (m1, m2):  # norm and dip as the Earth's
+        np.testing.assert_allclose(np.linalg.norm(m, axis=1), 49.0, atol=1e-9)
+        np.testing.assert_allclose(m[:, 2], -49.0 * np.sin(np.pi / 3), atol=1e-9)
+    yaw1 = np.rad2deg(np.arctan2(m1[:, 0], m1[:, 1]))
+    yaw2 = np.rad2deg(np.arctan2(m2[:, 0], m2[:, 1]))
+    np.testing.assert_allclose((yaw1 - yaw2 + 180.0) % 360.0 - 180.0, 150.0, atol=1e-6)
+    assert s.truth.mag_disturbed[:, 1].all() and not s.truth.mag_disturbed[:, 0].any()
+
+
 def test_slip_changes_j2_and_nothing_else() -> None:
     base = sim(12, exercise="squats", soft_tissue=True)
     slip = sim(12, exercise="squats", soft_tissue=True, slip_at_s=12.0)
@@ -375,6 +389,7 @@ def test_short_recordings_are_allowed() -> None:
         ("exercise", "running"),
         ("acc_noise", -1.0),
         ("slip_at_s", -2.0),
+        ("mag_heading_offset_deg", 200.0),
     ],
 )
 def test_params_errors_name_the_field(field: str, value: object) -> None:
