@@ -128,18 +128,19 @@ def run_block(
             kst[A_MAG_T] = t[k]
         mag_recent = t[k] - kst[A_MAG_T] < 1.0
         # the magnetometers' relative heading as the hinge sees it: the gyros' fit of it (where they
-        # can see it) or the relative-orientation fit (where it is decisive). Off by more than
-        # MAG_REFUTED_RAD, their north is not one north (a local field, a magnet near one sensor,
-        # from the first sample on): the angle stage then treats the recording as 6D, and a preference
-        # for δ ≈ 0 no longer picks the wrong branch past 90°
-        decisive_fit = (
+        # can see it) or the relative-orientation fit (once trusted; its ψ̂ includes the branch).
+        # Off by more than MAG_REFUTED_RAD, their north is not one north (a local field, a magnet
+        # near one sensor, from the first sample on): the angle stage then treats the recording as
+        # 6D, and a preference for δ ≈ 0 no longer picks the wrong branch past 90°. (With agreeing
+        # magnetometers neither fit fires in any benchmark case: accuracy.py is bit-identical.)
+        fit_ok = (
             rel[R_W, 0, 0] >= acfg[C_ORI_BRANCH_S]
             and asc[S_ORI_VAR] > acfg[C_ORI_MIN_VAR]
             and asc[S_ORI_MIS] < acfg[C_ORI_MAX_MIS]
-            and asc[S_ORI_FLIP] > acfg[C_ORI_BRANCH]
         )
+        decisive_fit = fit_ok and asc[S_ORI_FLIP] > acfg[C_ORI_BRANCH]
         refuted = (asc[S_MH_OBS] > acfg[C_MH_OBS_MIN] and abs(asc[S_MH_PSI]) > MAG_REFUTED_RAD) or (
-            decisive_fit and abs(_wrap_pi(asc[S_ORI_PSI])) > MAG_REFUTED_RAD
+            fit_ok and abs(_wrap_pi(asc[S_ORI_PSI])) > MAG_REFUTED_RAD
         )
         mag_ok = mag_recent and not refuted
         axis_ok = (

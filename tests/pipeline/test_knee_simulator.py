@@ -242,3 +242,13 @@ def test_squats_with_one_magnetometer_turned_150_degrees_from_the_start() -> Non
         truth, result = _run(seed, exercise="squats", mag_heading_offset_deg=150.0)
         late = truth.t >= 10.0
         assert _rmse(result.angle_deg[late] - truth.angle_deg[late]) < 4.0, seed
+
+
+def test_walking_with_one_magnetometer_turned_150_degrees_from_the_start() -> None:
+    """As above, in walking: the gyros' own fit of the magnetometers' heading offset lands on the other
+    branch (about −30°, nearly planar motion), the relative-orientation fit does not (late RMSE
+    10.6° and 38.9° on seeds 1 and 2 at 1944d4d, which refuted only on the fit's rigid-body test)."""
+    for seed in range(3):
+        truth, result = _run(seed, exercise="walking", mag_heading_offset_deg=150.0)
+        late = truth.t >= 10.0
+        assert _rmse(result.angle_deg[late] - truth.angle_deg[late]) < 2.0, seed
