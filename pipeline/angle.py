@@ -278,7 +278,8 @@ def _rotz(angle: float, v: FloatArray, out: FloatArray) -> None:
 
 
 @nb.njit(cache=True)
-def _wrap(a: float) -> float:
+def wrap_pi(a: float) -> float:
+    """An angle (rad) wrapped to [−π, π)."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
@@ -675,7 +676,7 @@ def heading_and_branch(
             # the magnetometer's prior
             trusted = converged if mag_recent else axis_ok
             if psi_fit == psi_fit:
-                if abs(_wrap(st[A_DELTA] + cur * math.pi - psi_fit)) > 0.5 * math.pi:
+                if abs(wrap_pi(st[A_DELTA] + cur * math.pi - psi_fit)) > 0.5 * math.pi:
                     st[A_BRANCH] = float(other)
                     _restart_flexion_sign(st)
                     events |= EV_BRANCH
@@ -688,7 +689,7 @@ def heading_and_branch(
             elif mag_recent:
                 # both sensors see the magnetic field: their headings already agree, δ ≈ 0 is the
                 # natural branch; only decisive gyro evidence (a disturbed field) overrides it
-                preferred = 0 if abs(_wrap(st[A_DELTA])) <= 0.5 * math.pi else 1
+                preferred = 0 if abs(wrap_pi(st[A_DELTA])) <= 0.5 * math.pi else 1
                 if preferred != cur and not (trusted and _decisive(cfg, st, cur, True)):
                     st[A_BRANCH] = float(preferred)
                     _restart_flexion_sign(st)
@@ -739,7 +740,7 @@ def angle_step(
     quat_to_matrix(zq[ZQ2], qtmp)
     rzero2[:, :] = rz @ qtmp
     alpha_0 = eq39_angle(rzero1, rzero2, j1, j2s, work)
-    meas = _wrap(alpha_m - alpha_0)
+    meas = wrap_pi(alpha_m - alpha_0)
 
     if st[A_FLEX_LOCKED] != 0.0 and st[A_FLEX_FROZEN] == 0.0:
         # f was decided for the axis lines of that time: follow a sign flip of both, decide again
@@ -796,7 +797,7 @@ def angle_step(
             f = -f
             st[A_FLEX] = f
         # start from the held angle; the window below then matches the extended-knee minimum
-        st[A_ANCHOR] = _wrap(st[A_ALPHA] - f * meas)
+        st[A_ANCHOR] = wrap_pi(st[A_ALPHA] - f * meas)
         _store_axes(st, A_LOCK_J1, j1, j2s)  # the new mounting's axis lines carry f from here on
         st[A_WIN_LEFT] = 4.0
         st[A_WIN_MIN] = math.inf
@@ -804,7 +805,7 @@ def angle_step(
     if st[A_ALPHA_INIT] != 0.0:
         # meas is wrapped to ±π; keep the target on the output's own turn, so no reset and no
         # window minimum ever jumps by a full turn
-        target = st[A_ALPHA] + _wrap(target - st[A_ALPHA])
+        target = st[A_ALPHA] + wrap_pi(target - st[A_ALPHA])
     if st[A_WIN_LEFT] > 0.0 and converged:
         st[A_WIN_MIN] = min(st[A_WIN_MIN], target)
         st[A_WIN_LEFT] -= dt
@@ -829,7 +830,7 @@ def angle_step(
             # means anything yet; hold the pre-slip extended-knee angle (see note_reinitialisation)
             pred = st[A_ALPHA]
             gain = 0.0
-        st[A_ALPHA] = _wrap(pred + gain * _wrap(target - pred))  # a knee angle: within ±180°
+        st[A_ALPHA] = wrap_pi(pred + gain * wrap_pi(target - pred))  # a knee angle: within ±180°
     if st[A_T] - st[A_BLOCK_T0] >= 1.0:
         st[A_BLOCK_T0] = st[A_T]
         pos = (int(st[A_RING_POS]) + 1) % N_RING

@@ -32,6 +32,7 @@ from pipeline.angle import (
     quat_to_matrix,
     rotz_matrix,
     track_zero_pose,
+    wrap_pi,
 )
 from pipeline.axis.model import THESIS
 from pipeline.axis.particle_filter import (
@@ -61,11 +62,6 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 MAG_REFUTED_RAD = math.radians(45.0)  # see run_block: the magnetometers' relative heading is refuted
-
-
-@nb.njit(cache=True)
-def _wrap_pi(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 # output columns of run_block
@@ -140,7 +136,7 @@ def run_block(
         )
         decisive_fit = fit_ok and asc[S_ORI_FLIP] > acfg[C_ORI_BRANCH]
         refuted = (asc[S_MH_OBS] > acfg[C_MH_OBS_MIN] and abs(asc[S_MH_PSI]) > MAG_REFUTED_RAD) or (
-            fit_ok and abs(_wrap_pi(asc[S_ORI_PSI])) > MAG_REFUTED_RAD
+            fit_ok and abs(wrap_pi(asc[S_ORI_PSI])) > MAG_REFUTED_RAD
         )
         mag_ok = mag_recent and not refuted
         axis_ok = (

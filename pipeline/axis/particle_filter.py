@@ -685,7 +685,7 @@ def axis_step(
     a_warm = min(1.0, dt / cfg[C_WARM_TAU])
     _update_moment(m1, g1[0], g1[1], g1[2], a_warm)
     _update_moment(m2, g2[0], g2[1], g2[2], a_warm)
-    if mag_heading:
+    if mag_heading and sc[S_T_MOTION] < cfg[C_WARM_WINDOW]:  # read by the warm start only
         # relative rate in sensor 2's frame, g2 − R2ᵀR1 g1 (both in the magnetometers' north)
         u0, u1, u2 = rotate(r1, g1)
         _update_moment(
