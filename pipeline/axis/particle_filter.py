@@ -197,7 +197,7 @@ class AxisParams:
     # With both magnetometers (one north) it is the relative rate g2 − R2ᵀR1 g1, which on a hinge is
     # θ̇·j2 whatever the segments do; the pair (j1, j2) is seeded through today's relative orientation.
     # Without them, each gyro's own rate: the knee's own turning, or in walking the hip's flexion,
-    # parallel to the knee (simulated walking: 0.95-0.99, 3-5° off the axis). In free leg motion the
+    # parallel to the knee (simulated walking: 0.95-0.99, 3-10° off the axis). In free leg motion the
     # hip turns the thigh about several axes; its dominant direction then lies 70-90° off the knee at a
     # dominance of 0.6-0.9, and particles seeded there won a second of soft-tissue wobble often enough
     # to pull the estimate over
