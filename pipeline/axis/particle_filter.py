@@ -361,8 +361,8 @@ class AxisState:
         sc: (N_STATE,) scalars, see the S_* indices.
         buf: (W, 7) window of recent informative samples for the refinement: g1, g2 (rad/s), 1/σ.
         stat: (2, 12, 9) statistics of the thesis term for the moves, see ``pipeline.axis.moves``.
-        rel: (4, 3, 3) relative-orientation statistics; hd: (N, 3) each particle's heading offset
-            (cos ψ, sin ψ) and fit, see ``pipeline.axis.relative``.
+        rel: (4, 3, 3) relative-orientation statistics; hd: (N, 2) each particle's heading offset
+            (cos ψ, sin ψ), see ``pipeline.axis.relative``.
     """
 
     def __init__(self, n: int, window: int = 256) -> None:
@@ -384,7 +384,7 @@ class AxisState:
         self.sc = np.zeros(N_STATE)
         self.stat = new_statistics()
         self.rel = new_relative()
-        self.hd = np.zeros((n, 3))
+        self.hd = np.zeros((n, 2))
         self.hd[:, 0] = 1.0
         self.sc[S_SPREAD1] = self.sc[S_SPREAD2] = math.pi / 2
         self.sc[S_BUF_T] = -1e300
@@ -795,9 +795,9 @@ def axis_step(
     if effective_sample_size(w) < cfg[C_ESS_FRAC] * n:
         resample(int(cfg[C_SCHEME]), w, rng.random(), anc)
         for i in range(n):  # the heading offsets travel with their particles (tmp1 as scratch first)
-            for k in range(3):
+            for k in range(2):
                 tmp1[i, k] = hd[anc[i], k]
-        hd[:, :] = tmp1
+        hd[:, :] = tmp1[:, :2]
         for i in range(n):
             for k in range(3):
                 tmp1[i, k] = p1[anc[i], k]

@@ -99,23 +99,21 @@ def _best_heading(rel: FloatArray, a: float, b: float, c: float) -> tuple[float,
 
 @nb.njit(cache=True)
 def profile_headings(rel: FloatArray, p1: FloatArray, p2: FloatArray, hd: FloatArray) -> None:
-    """Each particle's best heading offset over all data so far: hd[i] = (cos ψᵢ, sin ψᵢ, fitᵢ).
+    """Each particle's best heading offset over all data so far: hd[i] = (cos ψᵢ, sin ψᵢ), hd (N, 2).
 
-    Without a prior, fitᵢ = (√(a² + b²) + |c|) / W in [0, 1] is the mean of |(R1 j1) · Rz(ψᵢ) R2 j2|
-    (1: a perfect hinge); a prior (λ > 0) pulls ψᵢ towards ψ̂ and fitᵢ includes its penalty. With
-    no data yet ψᵢ = 0 and fitᵢ = 1.
+    ψᵢ maximises the summed |(R1 j1) · Rz(ψ) R2 j2| (√(a² + b²) + |c| at its best), plus the prior's
+    pull towards ψ̂ when λ > 0 (``relative_cost`` is the same quantity as a misfit). With no data
+    yet ψᵢ = 0.
     """
     wt = rel[R_W, 0, 0]
-    lam = rel[R_W, 0, 2]
     for i in range(p1.shape[0]):
         if wt <= 0.0:
-            hd[i, 0], hd[i, 1], hd[i, 2] = 1.0, 0.0, 1.0
+            hd[i, 0], hd[i, 1] = 1.0, 0.0
             continue
         a = _bilinear(rel[R_A], p1, i, p2)
         b = _bilinear(rel[R_B], p1, i, p2)
         c = _bilinear(rel[R_C], p1, i, p2)
-        best, hd[i, 0], hd[i, 1] = _best_heading(rel, a, b, c)
-        hd[i, 2] = min(1.0, (best - lam) / wt)
+        _, hd[i, 0], hd[i, 1] = _best_heading(rel, a, b, c)
 
 
 @nb.njit(cache=True)

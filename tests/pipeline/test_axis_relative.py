@@ -79,10 +79,9 @@ def test_fit_recovers_the_axis_and_heading_offset() -> None:
     assert abs(relative_cost(rel, j1, j2)) < 1e-9
     wrong = Rotation.from_rotvec([0.0, 0.0, math.radians(10.0)]).apply(j2)
     assert relative_cost(rel, j1, wrong) > 1e-4
-    hd = np.zeros((1, 3))
+    hd = np.zeros((1, 2))
     profile_headings(rel, j1[None], j2[None], hd)
     assert abs(math.degrees(math.atan2(hd[0, 1], hd[0, 0])) - 70.0) < 1e-6
-    assert hd[0, 2] > 1.0 - 1e-9
 
 
 def test_profiled_heading_is_sign_free() -> None:
@@ -94,7 +93,7 @@ def test_profiled_heading_is_sign_free() -> None:
     p2 = np.stack([j2, j2, -j2])
     costs = [relative_cost(rel, a, b) for a, b in zip(p1, p2, strict=True)]
     assert max(costs) - min(costs) < 1e-12
-    hd = np.zeros((3, 3))
+    hd = np.zeros((3, 2))
     profile_headings(rel, p1, p2, hd)
     out = np.zeros(3)
     orientation_loglik(p1, p2, pairs[-1][0], pairs[-1][1], hd, 1.0, out)
