@@ -39,22 +39,17 @@ from pipeline.axis.particle_filter import (
     C_MH_OBS_MIN,
     C_MODEL,
     C_ORI_BRANCH,
-    C_ORI_BRANCH_S,
-    C_ORI_MAX_MIS,
-    C_ORI_MIN_VAR,
     EV_REINIT,
     S_CONVERGED,
     S_MH_OBS,
     S_MH_PSI,
     S_ORI_FLIP,
-    S_ORI_MIS,
     S_ORI_PSI,
-    S_ORI_VAR,
     S_SPREAD1,
     S_SPREAD2,
     axis_step,
+    relative_fit_settled,
 )
-from pipeline.axis.relative import R_W
 from pipeline.joint_center import N_JCOL
 from pipeline.rom import R_MAX, R_MIN, R_REPS, rom_restart, rom_step
 
@@ -129,11 +124,7 @@ def run_block(
         # near one sensor, from the first sample on): the angle stage then treats the recording as
         # 6D, and a preference for δ ≈ 0 no longer picks the wrong branch past 90°. (With agreeing
         # magnetometers neither fit fires in any benchmark case: accuracy.py is bit-identical.)
-        fit_ok = (
-            rel[R_W, 0, 0] >= acfg[C_ORI_BRANCH_S]
-            and asc[S_ORI_VAR] > acfg[C_ORI_MIN_VAR]
-            and asc[S_ORI_MIS] < acfg[C_ORI_MAX_MIS]
-        )
+        fit_ok = relative_fit_settled(acfg, asc, rel)
         decisive_fit = fit_ok and asc[S_ORI_FLIP] > acfg[C_ORI_BRANCH]
         refuted = (asc[S_MH_OBS] > acfg[C_MH_OBS_MIN] and abs(asc[S_MH_PSI]) > MAG_REFUTED_RAD) or (
             fit_ok and abs(wrap_pi(asc[S_ORI_PSI])) > MAG_REFUTED_RAD

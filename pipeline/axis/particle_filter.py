@@ -517,6 +517,14 @@ def _relative_trusted(cfg: FloatArray, sc: FloatArray, min_variety: float) -> bo
 
 
 @nb.njit(cache=True)
+def relative_fit_settled(cfg: FloatArray, sc: FloatArray, rel: FloatArray) -> bool:
+    """The last relative-orientation fit is trusted and rests on at least C_ORI_BRANCH_S of motion:
+    its heading offset ψ̂ may then pull the particles' (the prior), decide the angle stage's branch
+    where decisive, and refute the magnetometers' relative heading (``pipeline.kernel``)."""
+    return _relative_trusted(cfg, sc, cfg[C_ORI_MIN_VAR]) and rel[R_W, 0, 0] >= cfg[C_ORI_BRANCH_S]
+
+
+@nb.njit(cache=True)
 def _relative_move(
     cfg: FloatArray, sc: FloatArray, p1: FloatArray, p2: FloatArray, logw: FloatArray, w: FloatArray,
     est: FloatArray, rng: np.random.Generator, stat: FloatArray, use_moves: bool, rel: FloatArray,
@@ -534,7 +542,7 @@ def _relative_move(
     sc[S_ORI_PSI] = info[0]
     sc[S_ORI_FLIP] = info[1]
     sc[S_ORI_MIS] = info[2]
-    trusted = _relative_trusted(cfg, sc, cfg[C_ORI_MIN_VAR]) and rel[R_W, 0, 0] >= cfg[C_ORI_BRANCH_S]
+    trusted = relative_fit_settled(cfg, sc, rel)
     rel[R_W, 0, 1] = info[0]
     rel[R_W, 0, 2] = cfg[C_ORI_PRIOR] * rel[R_W, 0, 0] if trusted else 0.0
     if not _relative_trusted(cfg, sc, cfg[C_ORI_OFFER_VAR]):
