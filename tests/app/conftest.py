@@ -67,6 +67,19 @@ def authed_client(settings: Settings) -> Iterator[TestClient]:
         yield c
 
 
+def plain_client(client: TestClient) -> TestClient:
+    """Another client of the same running app, with no credentials and no second lifespan.
+
+    It shares the app's event loop (the portal its lifespan runs on), as every connection to a real server
+    does. A TestClient that is not entered runs each request on a new loop of its own; the app's loop-bound
+    state (a 3-D scene's feed task, the hub's viewer queues) would then be created on one loop and awaited
+    or woken from another.
+    """
+    other = TestClient(client.app)
+    other.portal = client.portal
+    return other
+
+
 @pytest.fixture
 def client(settings: Settings) -> Iterator[TestClient]:
     """Signed in as the admin (bearer token)."""

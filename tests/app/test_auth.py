@@ -12,14 +12,9 @@ from starlette.websockets import WebSocketDisconnect
 
 from app.core.config import Settings
 from app.main import create_app
-from tests.app.conftest import ADMIN_PASSWORD, ADMIN_USER, add_user, login, make_settings
+from tests.app.conftest import ADMIN_PASSWORD, ADMIN_USER, add_user, login, make_settings, plain_client
 
 OPEN = {("/healthz", "get"), ("/api/auth/login", "post")}
-
-
-def _plain(client: TestClient) -> TestClient:
-    """Another client of the same running app, with no credentials (no second lifespan)."""
-    return TestClient(client.app)
 
 
 def _concrete(path: str) -> str:
@@ -176,7 +171,7 @@ def test_clinicians_see_only_their_own_subjects_and_sessions(client: TestClient,
     token_b = b["headers"]["Authorization"].split()[1]
     with (
         pytest.raises(WebSocketDisconnect),
-        _plain(client).websocket_connect(f"/ws/sessions/{sess['id']}?token={token_b}"),
+        plain_client(client).websocket_connect(f"/ws/sessions/{sess['id']}?token={token_b}"),
     ):
         pass
     # A sees theirs; the admin sees everything; clinicians cannot manage users or read the audit log.
@@ -208,7 +203,7 @@ def test_share_link_watches_one_live_session_read_only(client: TestClient) -> No
     link = r.json()
     token = link["token"]
     assert link["url"] == f"/?session={sid}&share={token}"
-    viewer = _plain(client)
+    viewer = plain_client(client)
     share = {"share": token}
     assert viewer.get(f"/api/sessions/{sid}", params=share).status_code == 200
     assert viewer.get(f"/api/sessions/{sid}", headers={"X-Share-Token": token}).status_code == 200
@@ -248,8 +243,9 @@ def test_share_link_watches_one_live_session_read_only(client: TestClient) -> No
 def test_share_link_expires(client: TestClient) -> None:
     sid = client.post("/api/sessions", json={}).json()["id"]
     link = client.post(f"/api/sessions/{sid}/share-links", json={"expires_in_s": 60}).json()
-    assert _plain(client).get(f"/api/sessions/{sid}", params={"share": link["token"]}).status_code == 200
+    viewer = plain_client(client)
+    assert viewer.get(f"/api/sessions/{sid}", params={"share": link["token"]}).status_code == 200
     with client.app.state.engine.begin() as conn:  # type: ignore[attr-defined]
         conn.execute(text("UPDATE share_links SET expires_at = '2000-01-01 00:00:00'"))
-    assert _plain(client).get(f"/api/sessions/{sid}", params={"share": link["token"]}).status_code == 401
+    assert viewer.get(f"/api/sessions/{sid}", params={"share": link["token"]}).status_code == 401
     assert client.post(f"/api/sessions/{sid}/share-links", json={"expires_in_s": 10}).status_code == 422

@@ -18,6 +18,7 @@ from starlette.websockets import WebSocketDisconnect
 
 from app.services import wire
 from app.services.viewer import CLOUD_M, LegScene, cloud_points, leg_pose, min_rotation, quat_to_matrix
+from tests.app.conftest import plain_client
 
 finite = st.floats(-1.0, 1.0, allow_nan=False)
 vec3 = st.tuples(finite, finite, finite).map(np.array).filter(lambda v: np.linalg.norm(v) > 0.1)
@@ -33,6 +34,14 @@ def _receive(ws: Any, timeout_s: float = 20.0) -> Any:
             return await ws._send_rx.receive()
 
     return ws.portal.call(within)
+
+
+def _receive_bytes(ws: Any, timeout_s: float = 20.0) -> bytes:
+    """``ws.receive_bytes()`` within ``timeout_s``."""
+    msg = _receive(ws, timeout_s)
+    ws._raise_on_close(msg)
+    data: bytes = msg["bytes"]
+    return data
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -152,7 +161,7 @@ def test_proxy_serves_the_viser_page_and_socket_then_stops_with_the_session(clie
         f"/viser/{sid}", subprotocols=[protocol], headers=dict(client.headers)
     ) as ws:
         assert ws.accepted_subprotocol == protocol
-        assert len(ws.receive_bytes()) > 0  # the scene's first messages, relayed from the viser server
+        assert len(_receive_bytes(ws)) > 0  # the scene's first messages, relayed from the viser server
     # A client of another viser version is refused by the viser server; the relay passes its close on.
     with client.websocket_connect(
         f"/viser/{sid}", subprotocols=["viser-v0.0.1"], headers=dict(client.headers)
@@ -178,7 +187,7 @@ def test_no_scene_for_a_session_that_is_not_live(client: TestClient) -> None:
         pytest.raises(WebSocketDisconnect),
         client.websocket_connect(f"/viser/{sid}", headers=dict(client.headers)) as ws,
     ):
-        ws.receive_bytes()
+        _receive_bytes(ws)
     assert client.app.state.scenes.get(sid) is None  # type: ignore[attr-defined]
 
 
@@ -196,10 +205,10 @@ def test_the_3d_view_relay_ends_when_its_share_link_is_revoked(
     monkeypatch.setattr(viser_proxy, "RECHECK_S", 0.2)
     sid = _start(client)
     link = client.post(f"/api/sessions/{sid}/share-links", json={"expires_in_s": 600}).json()
-    viewer = TestClient(client.app)  # no cookies: only the share token
+    viewer = plain_client(client)  # no credentials: only the share token
     protocol = f"viser-v{viser.__version__}"
     with viewer.websocket_connect(f"/viser/{sid}?share={link['token']}", subprotocols=[protocol]) as ws:
-        assert len(ws.receive_bytes()) > 0
+        assert len(_receive_bytes(ws)) > 0
         assert client.delete(f"/api/share-links/{link['id']}").status_code == 200
         deadline = time.monotonic() + 10
         while time.monotonic() < deadline:
