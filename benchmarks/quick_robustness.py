@@ -3,9 +3,13 @@
     .venv/bin/python benchmarks/quick_robustness.py [exercise]
 
 Seeds 0-2; RMSE over the whole recording after removing the mean offset, and for t >= 10 s with the
-automatic zero pose (no offset removed).
+automatic zero pose (no offset removed). Rows with ``drop`` lose that share of their rows at random
+(true times kept: dropped packets); ``stamp_jitter`` moves each timestamp by up to ± that share of
+the period while the samples stay regular (host-side stamps); ``live`` feeds the samples one by one
+to a pipeline left at the nominal 100 Hz (a serial bridge that does not say its rate).
 """
 
+import dataclasses
 import sys
 from pathlib import Path
 from typing import Any
@@ -13,8 +17,35 @@ from typing import Any
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from pipeline import process
+from pipeline import KneePipeline, PipelineParams, process
+from pipeline.recording import Recording
 from pipeline.simulate import SimParams, simulate
+
+TRANSFORMS = ("drop", "stamp_jitter", "live")
+
+
+def perturbed(rec: Recording, c: dict[str, Any], seed: int) -> tuple[Recording, np.ndarray]:
+    """The recording as the pipeline gets it, and which of the simulated rows it keeps."""
+    rng = np.random.default_rng(1000 + seed)
+    keep = np.ones(len(rec), dtype=bool)
+    if "drop" in c:
+        keep = rng.random(len(rec)) >= c["drop"]
+        keep[0] = True
+    rows = {f.name: getattr(rec, f.name) for f in dataclasses.fields(rec)}
+    out = Recording(**{k: None if v is None else v[keep] for k, v in rows.items()})  # type: ignore[arg-type]
+    if "stamp_jitter" in c:
+        period = float(np.median(np.diff(out.t)))
+        t = out.t + rng.uniform(-c["stamp_jitter"], c["stamp_jitter"], len(out)) * period
+        out = dataclasses.replace(out, t=t)
+    return out, keep
+
+
+def run(rec: Recording, c: dict[str, Any], seed: int) -> np.ndarray:
+    if c.get("live"):
+        pipe = KneePipeline(PipelineParams(), rng=np.random.default_rng(seed))
+        return np.array([pipe.update(rec.sample(k)).angle_deg for k in range(len(rec))])
+    return process(rec, seed=seed).angle_deg
+
 
 cases: list[dict[str, Any]] = [
     dict(),
@@ -29,19 +60,25 @@ cases: list[dict[str, Any]] = [
     dict(rate_hz=40.0, magnetometer=False, irregular_dt=True),
     dict(soft_tissue=True, off_axis_deg=3.0, magnetometer=False),
     dict(mag_rate_hz=25.0),
+    dict(drop=0.05),
+    dict(drop=0.05, magnetometer=False),
+    dict(stamp_jitter=0.15, rate_hz=40.0),
+    dict(live=True, rate_hz=40.0),
+    dict(live=True, rate_hz=40.0, magnetometer=False),
 ]
 ex: Any = sys.argv[1] if len(sys.argv) > 1 else "walking"
 for c in cases:
     out = []
     for seed in range(3):
-        sim = simulate(SimParams(exercise=ex, **c), np.random.default_rng(seed))
-        tr = sim.truth
-        r = process(sim.recording, seed=seed)
-        e = r.angle_deg - tr.angle_deg
+        sim_kw = {k: v for k, v in c.items() if k not in TRANSFORMS}
+        sim = simulate(SimParams(exercise=ex, **sim_kw), np.random.default_rng(seed))
+        rec, keep = perturbed(sim.recording, c, seed)
+        t, truth = sim.truth.t[keep], sim.truth.angle_deg[keep]
+        e = run(rec, c, seed) - truth
         out.append(
             (
                 np.sqrt(np.mean((e - e.mean()) ** 2)),
-                np.sqrt(np.mean(e[tr.t >= 10] ** 2)) if (tr.t >= 10).any() else np.nan,
+                np.sqrt(np.mean(e[t >= 10] ** 2)) if (t >= 10).any() else np.nan,
             )
         )
     o = np.array(out)

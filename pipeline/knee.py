@@ -58,6 +58,7 @@ from pipeline.orientation import (
     DEFAULT_FILTER,
     FILTER_NAMES,
     AquaParams,
+    OrientationFilter,
     VqfParams,
     make_orientation_filter,
 )
@@ -79,6 +80,12 @@ DEFAULT_RATE_HZ = 100.0
 #: A gap in the data longer than this is lost data, not motion at the last rate: the orientation
 #: filters integrate at most this much of it (the axis and angle stages cap their own steps).
 MAX_GAP_S = 0.1
+#: Without a given ``rate_hz`` the pipeline measures the rate over this many first intervals (online,
+#: a serial bridge that does not say its rate) and, if it is more than RATE_TOLERANCE off the
+#: nominal one, restarts the orientation filters at the measured rate: their time constants (and
+#: VQF's bias estimation) count in samples.
+RATE_LEARN_N = 64
+RATE_TOLERANCE = 0.05
 
 
 class PipelineParamsError(ValueError):
@@ -92,8 +99,9 @@ class PipelineParams:
     Attributes:
         orientation: "vqf" (default: better on the real hinge; AQUA level on BROAD 6D) or "aqua".
         orientation_params: the filter's own tuning (AquaParams or VqfParams), None for its defaults.
-        rate_hz: nominal sample rate (Hz) for the orientation filters; None: 100 Hz online and the
-            recording's median rate in ``process``.
+        rate_hz: nominal sample rate (Hz) for the orientation filters; None: the recording's median
+            rate in ``process``, and online 100 Hz until the first RATE_LEARN_N intervals have
+            been measured (the filters restart once at the measured rate if it differs).
         n_particles: particles of the axis filter.
         model: "hybrid" (default: Seel's orientation-free constraint plus the thesis's with each
             particle's own hinge heading; chosen on the real hinge mounted at random, where it
@@ -275,12 +283,9 @@ class KneePipeline:
         self._acfg = axis.to_array()
         self._kcfg = self.params.angle_params().to_array()
         self._rcfg = self.params.rom.to_array()
-        self._filters = [
-            make_orientation_filter(
-                self.params.orientation, rate_hz=self.rate_hz, params=self.params.orientation_params
-            )
-            for _ in range(2)
-        ]
+        self._filters = self._make_filters()
+        # intervals seen while the rate is still to be measured (None: known)
+        self._rate_steps: list[float] | None = [] if self.params.rate_hz is None else None
         self._ax = AxisState(axis.n_particles, axis.refine_window)
         ax = self._ax
         initialise(ax.p1, ax.p2, ax.logw, ax.w, ax.est, ax.sc, ax.stat, ax.rel, ax.hd, self._rng)
@@ -300,6 +305,8 @@ class KneePipeline:
         dt = 1.0 / self.rate_hz if self._prev_t is None else sample.t - self._prev_t
         if not dt > 0:
             raise ValueError(f"time must increase: t={sample.t!r} after {self._prev_t!r}")
+        if self._rate_steps is not None and self._prev_t is not None:
+            self._learn_rate(np.array([dt]))
         dt_o = min(dt, MAX_GAP_S)
         if dt > MAX_GAP_S:
             self._restart_orientation()
@@ -371,6 +378,28 @@ class KneePipeline:
         )
 
     # --- internals --------------------------------------------------------------------------------
+    def _make_filters(self) -> list[OrientationFilter]:
+        return [
+            make_orientation_filter(
+                self.params.orientation, rate_hz=self.rate_hz, params=self.params.orientation_params
+            )
+            for _ in range(2)
+        ]
+
+    def _learn_rate(self, dt: FloatArray) -> None:
+        """Collect intervals (s) until RATE_LEARN_N; then set the rate, restarting the filters if off."""
+        steps = self._rate_steps
+        assert steps is not None
+        steps.extend(float(d) for d in dt if d <= MAX_GAP_S)
+        if len(steps) < RATE_LEARN_N:
+            return
+        self._rate_steps = None
+        rate = 1.0 / float(np.median(steps))
+        if abs(rate / self.rate_hz - 1.0) > RATE_TOLERANCE:
+            self.rate_hz = rate
+            self._filters = self._make_filters()
+            note_gap(self._kst)
+
     def _restart_orientation(self) -> None:
         for f in self._filters:
             f.reset()
@@ -438,6 +467,20 @@ class KneePipeline:
             first = self.process_block(rec.slice(0, cut))
             second = self.process_block(rec.slice(cut, n))
             return _concat([first, second])
+        if self._rate_steps is not None:
+            # as online: the intervals after the first sample count, and the filters restart at the
+            # sample where the rate becomes known (this block has no gap: those were split off above)
+            skip = 1 if self._prev_t is None else 0
+            valid = np.flatnonzero(dt[skip:] <= MAX_GAP_S) + skip
+            need = RATE_LEARN_N - len(self._rate_steps)
+            if valid.size >= need:
+                cut = int(valid[need - 1])
+                if cut > 0:
+                    head = self.process_block(rec.slice(0, cut))
+                    return _concat([head, self.process_block(rec.slice(cut, n))])
+                self._learn_rate(dt[skip : cut + 1])
+            else:
+                self._learn_rate(dt[skip:])
         dt_o = np.minimum(dt, MAX_GAP_S)
         q1 = self._filters[0].update_batch(rec.gyr1, rec.acc1, rec.mag1, dt_o)
         q2 = self._filters[1].update_batch(rec.gyr2, rec.acc2, rec.mag2, dt_o)

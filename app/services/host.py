@@ -133,7 +133,7 @@ def build_source(spec: dict[str, Any], exercise: str, *, default_seed: int | Non
         params = SimParams(exercise=sim_exercise, rate_hz=float(spec.get("rate_hz", 100.0)))  # type: ignore[arg-type]
         seed = spec.get("seed")
         sim = LiveSimulator(params, rng=np.random.default_rng(seed if seed is not None else default_seed))
-        return IteratorSource(iter(sim), kind="simulator", realtime=True)
+        return IteratorSource(iter(sim), kind="simulator", realtime=True, rate_hz=params.rate_hz)
     if kind == "replay":
         from pipeline.recording import read_csv
 
@@ -154,10 +154,13 @@ class LiveSession:
         self.store = store
         seed = spec.get("seed")
         self.seed = int(seed) if seed is not None else int(np.random.default_rng().integers(2**31))
+        self.source = build_source(spec["source"], spec.get("exercise", "free"), default_seed=self.seed)
         params = build_params(spec.get("params", {}))
+        if params.rate_hz is None and self.source.rate_hz is not None:
+            # the orientation filters' time constants are set for the nominal rate: the source's own
+            params = dataclasses.replace(params, rate_hz=float(self.source.rate_hz))
         self.params = params_json(params)
         self.pipe = KneePipeline(params, rng=np.random.default_rng(self.seed))
-        self.source = build_source(spec["source"], spec.get("exercise", "free"), default_seed=self.seed)
         self.index = 0
         self.frames: list[tuple[Any, ...]] = []
         self.last_t = math.nan

@@ -28,6 +28,7 @@ TimedSample = tuple[float, Sample]
 
 class Source(Protocol):
     kind: str
+    rate_hz: float | None  # the nominal sample rate when the source knows it (simulator, recording)
 
     @property
     def finished(self) -> bool: ...
@@ -47,8 +48,16 @@ class IteratorSource:
     The first sample is due at the first ``poll``; sample ``k`` is due ``t_k - t_0`` seconds later.
     """
 
-    def __init__(self, samples: Iterator[Sample], *, kind: str = "simulator", realtime: bool = True) -> None:
+    def __init__(
+        self,
+        samples: Iterator[Sample],
+        *,
+        kind: str = "simulator",
+        realtime: bool = True,
+        rate_hz: float | None = None,
+    ) -> None:
         self.kind = kind
+        self.rate_hz = rate_hz
         self._it = samples
         self._realtime = realtime
         self._next: Sample | None = None
@@ -102,7 +111,12 @@ class ReplaySource(IteratorSource):
 
     def __init__(self, recording: Recording, *, realtime: bool) -> None:
         self._n = len(recording)
-        super().__init__((recording.sample(k) for k in range(self._n)), kind="replay", realtime=realtime)
+        super().__init__(
+            (recording.sample(k) for k in range(self._n)),
+            kind="replay",
+            realtime=realtime,
+            rate_hz=recording.rate_hz if self._n > 1 else None,
+        )
 
     def counters(self) -> dict[str, Any]:
         return {"samples": self._delivered, "total": self._n, "progress": self._delivered / max(self._n, 1)}
@@ -123,6 +137,7 @@ class SerialSource:
 
     def __init__(self, url: str, *, baudrate: int = 115200, max_buffer: int = 10_000) -> None:
         self.kind = "serial"
+        self.rate_hz: float | None = None  # whatever the bridge sends; the pipeline integrates each dt
         self.url = url
         self.baudrate = baudrate
         self._parser = LineParser()

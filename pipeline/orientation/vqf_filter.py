@@ -6,9 +6,10 @@ The C++ implementation (``vqf.VQF``) is used; its earth frame is ENU (z up, the 
 horizontal magnetic field along +y), its quaternion is sensor → earth wxyz, i.e. ``q_earth_sensor``.
 
 Adapter decisions (checked against the installed vqf 2.1.2 sources):
-- VQF needs a fixed sample time, so it is built with ``1 / rate_hz``. Each sample's ``dt`` is validated but
-  **not used**: irregular time steps are treated as nominal ones (for data with strongly irregular
-  timestamps, resample first or use AQUA, which integrates the actual ``dt``).
+- VQF needs a fixed sample time Ts, so it is built with ``1 / rate_hz``. Its strapdown step integrates
+  gyr·Ts; each sample's gyroscope rate is therefore passed scaled by ``dt / Ts``, so the rotation
+  integrated over an irregular step (jittered timestamps, a dropped sample) is the rate times the
+  actual ``dt``, as in AQUA. Only VQF's own low-pass time constants still count in nominal samples.
 - VQF ignores an all-zero magnetometer vector (``VQF::updateMag`` returns early for [0 0 0]). A missing
   sample (``None`` online, an all-NaN row in a batch) is therefore passed as zeros, which makes
   ``updateBatch`` with zero rows identical to per-sample ``update`` without magnetometer.
@@ -134,7 +135,7 @@ class VqfFilter:
         return self._batch_bias
 
     def update(self, gyr: ArrayLike, acc: ArrayLike, mag: ArrayLike | None, dt: float) -> FloatArray:
-        """One sample: gyr (3,) rad/s, acc (3,) m/s², mag (3,) or None, dt s (validated, not used).
+        """One sample: gyr (3,) rad/s, acc (3,) m/s², mag (3,) or None, dt s since the previous one.
 
         An all-NaN ``mag`` means "no new sample", like None.
         """
@@ -156,6 +157,7 @@ class VqfFilter:
             if mag is not None:
                 check_mag3(mag)
             check_dt(dt)
+        buf[0] *= dt * self.rate_hz  # VQF integrates gyr·Ts: make that gyr·dt
         self._vqf.update(buf[0], buf[1], buf[2])
         if not self._initialized and np.any(buf[1] != 0.0):
             self._initialized = True
@@ -165,12 +167,13 @@ class VqfFilter:
         self, gyr: ArrayLike, acc: ArrayLike, mag: ArrayLike | None, dt: ArrayLike
     ) -> FloatArray:
         """N samples; NaN magnetometer rows are passed as zeros (ignored by VQF). Returns (N, 4)."""
-        g, a, m, _d = check_batch(gyr, acc, mag, dt)
+        g, a, m, d = check_batch(gyr, acc, mag, dt)
         if g.shape[0] == 0:
             self._batch_bias = np.zeros((0, 3))
             return np.empty((0, 4))
         m0 = np.zeros_like(g) if m is None else np.where(np.isnan(m), 0.0, m)
-        out = self._vqf.updateBatch(g, a, np.ascontiguousarray(m0))
+        gs = np.ascontiguousarray(g * (d * self.rate_hz)[:, None])  # as in update: gyr·Ts = rate·dt
+        out = self._vqf.updateBatch(gs, a, np.ascontiguousarray(m0))
         self._batch_bias = np.asarray(out["bias"], dtype=np.float64)
         if np.any(a != 0.0):
             self._initialized = True

@@ -185,6 +185,26 @@ def test_converges_in_inclination_6d(name: str) -> None:
 
 
 @pytest.mark.parametrize("name", FILTER_NAMES)
+@pytest.mark.parametrize("online", [True, False])
+def test_irregular_steps_integrate_the_actual_dt(name: str, online: bool) -> None:
+    """A turn about the vertical at 1 rad/s, with a fifth of the samples dropped and ±20 % timestamp
+    jitter: the heading turned is the rate times the elapsed time, not times the sample count."""
+    rng = np.random.default_rng(7)
+    rate, omega = 100.0, 1.0
+    dt = np.where(rng.random(400) < 0.2, 2.0, 1.0) / rate * rng.uniform(0.8, 1.2, 400)
+    gyr = np.tile([0.0, 0.0, omega], (400, 1))
+    acc = np.tile(G * UP, (400, 1))
+    f = make_orientation_filter(name, rate_hz=rate)
+    if online:
+        q = np.array([f.update(gyr[k], acc[k], None, float(dt[k])) for k in range(400)])
+    else:
+        q = f.update_batch(gyr, acc, None, dt)
+    turned = np.degrees(np.unwrap(quat.heading(q)) - quat.heading(q[0]))
+    expected = np.degrees(omega * (np.cumsum(dt) - dt[0]))
+    assert float(np.max(np.abs(turned - expected))) < 0.5, float(np.max(np.abs(turned - expected)))
+
+
+@pytest.mark.parametrize("name", FILTER_NAMES)
 def test_6d_heading_stays_put(name: str) -> None:
     rng = np.random.default_rng(4)
     rate = 100.0
