@@ -122,6 +122,7 @@ GYR_MAX_RAD_S = 35.0  # ≈ 2000 deg/s, the largest common gyroscope range
 GYR_MOVING_RAD_S = 0.3  # rows above this |gyr| count as "moving" for the median check
 GYR_MOVING_MEDIAN_MAX_RAD_S = 10.0  # a median of 570 deg/s during motion is not a human leg
 ACC_NORM_RANGE_M_S2 = (4.9, 19.6)  # median ‖acc‖ between 0.5 g and 2 g
+DT_MAX_S = 2.0  # a median time step above this is not seconds (toy files step 1 s)
 
 _AXES = ("x", "y", "z")
 

@@ -24,6 +24,7 @@ from pipeline.recording import (
     ACC_NORM_RANGE_M_S2,
     CSV_COLUMNS,
     CSV_COLUMNS_6D,
+    DT_MAX_S,
     GYR_MAX_RAD_S,
     GYR_MOVING_MEDIAN_MAX_RAD_S,
     GYR_MOVING_RAD_S,
@@ -420,7 +421,8 @@ def validate(recording: Recording, *, check_units: bool = True) -> None:
     partial magnetometer triples (a mag row is all finite or all NaN), t strictly increasing, and (with
     ``check_units``) implausible units: |gyr| above 35 rad/s or a median |gyr| above 10 rad/s while
     moving (looks like deg/s), median ‖acc‖ near 1 (g), near 1000 (mg) or near 0 (gravity removed) or
-    otherwise outside 0.5-2 g. Row numbers are those the sample has in its CSV file (sample k → row k+2).
+    otherwise outside 0.5-2 g; a median time step above 2 s (t in ms, µs or ns). Row numbers are
+    those the sample has in its CSV file (sample k → row k+2).
     """
     n = recording.t.shape[0] if recording.t.ndim == 1 else -1
     _validate(recording, np.arange(2, n + 2, dtype=np.int64), None, check_units=check_units, gyr_unit="rad/s")
@@ -514,6 +516,21 @@ def _validate(
 def _check_units(
     rec: Recording, rows: NDArray[np.int64], raw: Callable[[int, str, float], str], gyr_unit: GyrUnit
 ) -> None:
+    if rec.t.shape[0] >= 2:
+        step = float(np.median(np.diff(rec.t)))
+        if step > DT_MAX_S:
+            if step <= 500.0:
+                hint = f"looks like milliseconds ({1000.0 / step:.4g} Hz if so): divide t by 1000"
+            elif step <= 5e5:
+                hint = f"looks like microseconds ({1e6 / step:.4g} Hz if so): divide t by 1e6"
+            else:
+                hint = "looks like nanoseconds: divide t by 1e9"
+            raise RecordingError(
+                f"median time step is {step:.4g}, implausible for seconds (t must be in s): {hint}",
+                row=int(rows[1]),
+                column="t",
+                value=raw(1, "t", float(rec.t[1])),
+            )
     converted = " (already converted from deg/s: check the gyroscope scale)" if gyr_unit == "deg/s" else ""
     fix = "" if converted else "; looks like deg/s: pass gyr_unit='deg/s' (CLI --gyr-deg)"
     for s, gyr, acc in ((1, rec.gyr1, rec.acc1), (2, rec.gyr2, rec.acc2)):

@@ -93,7 +93,8 @@ finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
 @st.composite
 def recordings(draw: st.DrawFn) -> Recording:
     n = draw(st.integers(1, 12))
-    steps = draw(arrays(np.float64, n, elements=st.floats(1e-6, 10.0)))
+    # steps up to 2 s: a longer median step fails the time-unit check (t in ms?) that read_csv applies
+    steps = draw(arrays(np.float64, n, elements=st.floats(1e-6, 2.0)))
     t0 = draw(st.floats(-1e3, 1e3))
     t = t0 + np.cumsum(steps)
     if not np.all(np.diff(t) > 0):  # float rounding can swallow a tiny step
@@ -375,6 +376,18 @@ def test_implausible_units(gyr_scale: float, acc_scale: float, column: str, hint
     validate(rec, check_units=False)  # structure is fine
     if hint == "deg/s":
         assert "--gyr-deg" in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("scale", "hint"), [(1000.0, "milliseconds (100 Hz"), (1e6, "microseconds"), (1e9, "nanoseconds")]
+)
+def test_time_in_another_unit_than_seconds(scale: float, hint: str) -> None:
+    rec = moving_recording()
+    rec = Recording(t=rec.t * scale, gyr1=rec.gyr1, acc1=rec.acc1, gyr2=rec.gyr2, acc2=rec.acc2)
+    err = error_for(csv_text(rec))
+    assert err.column == "t" and err.row == 3 and hint in str(err), str(err)
+    validate(rec, check_units=False)
+    validate(Recording(t=rec.t / scale * 4.0, gyr1=rec.gyr1, acc1=rec.acc1, gyr2=rec.gyr2, acc2=rec.acc2))
 
 
 def test_peak_gyro_error_names_row_from_file() -> None:
