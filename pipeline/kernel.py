@@ -56,7 +56,6 @@ from pipeline.rom import R_MAX, R_MIN, R_REPS, rom_restart, rom_step
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-MAG_CONFIRMED_RAD = math.radians(20.0)  # see run_block: the axis's thesis term may use their heading
 MAG_REFUTED_RAD = math.radians(45.0)  # see run_block: the magnetometers' relative heading is refuted
 
 
@@ -131,8 +130,6 @@ def run_block(
             fit_ok and abs(wrap_pi(asc[S_ORI_PSI])) > MAG_REFUTED_RAD
         )
         mag_ok = mag_recent and not refuted
-        # ... and confirmed: the settled relative-orientation fit puts them within MAG_CONFIRMED_RAD
-        mag_confirmed = mag_ok and fit_ok and abs(wrap_pi(asc[S_ORI_PSI])) < MAG_CONFIRMED_RAD
         axis_ok = (
             asc[S_CONVERGED] != 0.0
             or max(asc[S_SPREAD1], asc[S_SPREAD2]) < AXIS_OK_FACTOR * kcfg[K_CONV_HINT]
@@ -155,7 +152,7 @@ def run_block(
         if dt > 0.0:
             events |= axis_step(
                 acfg, asc, p1, p2, logw, w, ll, anc, tmp1, tmp2, est, m1, m2, dir1, dir2,
-                g1[k], g2[k], d1, d2, dt, rng, buf, r1, r2, rz, stat, mag_recent, rel, hd, mr, mag_confirmed,
+                g1[k], g2[k], d1, d2, dt, rng, buf, r1, r2, rz, stat, mag_recent, rel, hd, mr,
             )  # fmt: skip
             if events & EV_REINIT:
                 note_reinitialisation(kst)

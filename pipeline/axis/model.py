@@ -91,7 +91,7 @@ OWN_HEADING_MIN = 0.05
 @nb.njit(cache=True)
 def own_heading_loglik(
     p1: FloatArray, p2: FloatArray, r1: FloatArray, r2: FloatArray, g1: FloatArray, g2: FloatArray,
-    rz: FloatArray, inv_two_var: float, out: FloatArray, fixed: bool = False,
+    rz: FloatArray, inv_two_var: float, out: FloatArray,
 ) -> None:  # fmt: skip
     """Thesis eq. 3.5 with each particle's own relative heading; out[i] := its log-likelihood.
 
@@ -115,10 +115,7 @@ def own_heading_loglik(
         by = r2[1, 0] * p2[i, 0] + r2[1, 1] * p2[i, 1] + r2[1, 2] * p2[i, 2]
         bz = r2[2, 0] * p2[i, 0] + r2[2, 1] * p2[i, 1] + r2[2, 2] * p2[i, 2]
         nn = math.sqrt((ax * ax + ay * ay) * (bx * bx + by * by))
-        if fixed:
-            c = rz[0, 0]
-            s = rz[1, 0]
-        elif nn > OWN_HEADING_MIN:
+        if nn > OWN_HEADING_MIN:
             c = (ax * bx + ay * by) / nn
             s = (bx * ay - by * ax) / nn
         else:
@@ -130,7 +127,7 @@ def own_heading_loglik(
         fy = s * bx + c * by
         fz = bz
         best = 1e300
-        for br in range(1 if fixed else 2):
+        for br in range(2):
             sg = 1.0 if br == 0 else -1.0  # Rz(π) turns the horizontal parts of v and f
             wx = u1x - sg * vx
             wy = u1y - sg * vy

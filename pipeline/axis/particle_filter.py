@@ -121,10 +121,8 @@ C_ORI_BRANCH = 48
 C_ORI_BRANCH_S = 49
 C_ORI_MAX_MIS = 50
 C_ORI_PRIOR = 51
-_EYE = np.eye(3)
 C_WARM_REL = 52
-C_MAG_THESIS = 53
-N_CFG = 54
+N_CFG = 53
 
 # --- indices into the float64 scalar state array ---
 S_T_MOTION = 0  # s of informative motion since (re)initialisation
@@ -205,7 +203,6 @@ class AxisParams:
     # to pull the estimate over
     warm_min_dominance: float = 0.9
     warm_relative: bool = True
-    mag_thesis: bool = True
     warm_tau_s: float = 2.0
     warm_window_s: float = 6.0
     converged_spread_deg: float = 5.0
@@ -317,7 +314,6 @@ class AxisParams:
         c[C_WARM_TAU] = self.warm_tau_s
         c[C_WARM_WINDOW] = self.warm_window_s
         c[C_WARM_REL] = 1.0 if self.warm_relative else 0.0
-        c[C_MAG_THESIS] = 1.0 if self.mag_thesis else 0.0
         c[C_CONV_SPREAD] = math.radians(self.converged_spread_deg)
         c[C_SCHEME] = RESAMPLING_SCHEMES[self.resampling]
         c[C_STILL_GYR] = self.still_gyro_rad_s
@@ -670,7 +666,6 @@ def axis_step(
     g1: FloatArray, g2: FloatArray, d1: FloatArray, d2: FloatArray, dt: float,
     rng: np.random.Generator, buf: FloatArray, r1: FloatArray, r2: FloatArray, rz: FloatArray,
     stat: FloatArray, mag_heading: bool, rel: FloatArray, hd: FloatArray, mr: FloatArray,
-    mag_trusted: bool = False,
 ) -> int:  # fmt: skip
     """One sample: likelihood update, ESS-triggered resampling + roughening, divergence, estimate.
 
@@ -749,10 +744,7 @@ def axis_step(
         # alone decides the still segment's axis, and it can settle on a wrong one
         # divergence stays judged on Seel's residual: the thesis one also carries tilt error and
         # non-hinge motion, which is no slipped sensor
-        fixed = mag_trusted and cfg[C_MAG_THESIS] != 0.0
-        own_heading_loglik(
-            p1, p2, r1, r2, g1, g2, _EYE if fixed else rz, moving * cfg[C_HYBRID_W] * inv_two_var, ll, fixed
-        )
+        own_heading_loglik(p1, p2, r1, r2, g1, g2, rz, moving * cfg[C_HYBRID_W] * inv_two_var, ll)
         if cfg[C_ORI_W] > 0.0:
             accumulate_relative(rel, r1, r2, dt, min(1.0, dt / cfg[C_ORI_TAU]))
             sc[S_ORI_SINCE] += 1.0

@@ -141,27 +141,3 @@ def test_own_heading_thesis_term_needs_no_relative_heading() -> None:
     assert checked > 40
     assert np.all(total[2:] < -1.0)  # every random pair is far worse
     assert ll_plain[0] < -1e-3  # the plain term blames the true axes for the heading error
-
-
-def test_fixed_heading_thesis_term_is_the_plain_one_under_that_heading() -> None:
-    """With magnetometers the hinge confirmed, the thesis term takes their relative heading (``fixed``,
-    identity here) for every particle: it equals the plain thesis term on the measured orientations."""
-    rng = np.random.default_rng(12)
-    j1 = np.array([0.6, 0.0, 0.8])
-    mount = Rotation.random(random_state=rng).as_matrix()
-    j2 = mount.T @ j1
-    p1 = np.vstack([j1, rng.standard_normal((20, 3))])
-    p2 = np.vstack([j2, rng.standard_normal((20, 3))])
-    p1 /= np.linalg.norm(p1, axis=1, keepdims=True)
-    p2 /= np.linalg.norm(p2, axis=1, keepdims=True)
-    eye = np.eye(3)
-    fixed = np.zeros(21)
-    plain = np.zeros(21)
-    for _ in range(30):
-        r1, r2, g1, g2 = _hinge_sample(rng, j1, mount)
-        own_heading_loglik(p1, p2, r1, r2, g1, g2, eye, 1.0, fixed, True)
-        r12 = r1.T @ r2
-        thesis_loglik(p1, p2, g1 - r12 @ g2, g2 - r12.T @ g1, 1.0, plain)
-        # eq. 3.5 rotated to the earth frame: the same residual, z1² + z2²
-        np.testing.assert_allclose(fixed, plain, rtol=1e-9, atol=1e-12)
-        assert fixed[0] > -1e-18
