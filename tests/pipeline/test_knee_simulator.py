@@ -252,3 +252,16 @@ def test_walking_with_one_magnetometer_turned_150_degrees_from_the_start() -> No
         truth, result = _run(seed, exercise="walking", mag_heading_offset_deg=150.0)
         late = truth.t >= 10.0
         assert _rmse(result.angle_deg[late] - truth.angle_deg[late]) < 2.0, seed
+
+
+@pytest.mark.parametrize("exercise", ["walking", "free"])
+def test_magnetometers_a_little_off_do_not_tilt_the_axis(exercise: str) -> None:
+    """Sensor 2's north 10° off from the first sample: too little to be refuted, so nothing may take
+    the magnetometers' relative heading for granted. The thesis term keeps each particle's own hinge
+    heading (a version that used the magnetometers' once the hinge 'confirmed' them was 5.6-7.9° off
+    in axis, BENCHMARKS.md session 11)."""
+    truth, result = _run(0, exercise=exercise, mag_heading_offset_deg=10.0)
+    late = truth.t >= 10.0
+    err = np.maximum(_axis_err_deg(result.j1, truth.j1), _axis_err_deg(result.j2, truth.j2))
+    assert float(np.median(err[late])) < 1.0
+    assert _rmse(result.angle_deg[late] - truth.angle_deg[late]) < 0.8
