@@ -154,8 +154,8 @@ class LiveSession:
         self.store = store
         seed = spec.get("seed")
         self.seed = int(seed) if seed is not None else int(np.random.default_rng().integers(2**31))
+        params = build_params(spec.get("params", {}))  # before the source: a bad value opens no port
         self.source = build_source(spec["source"], spec.get("exercise", "free"), default_seed=self.seed)
-        params = build_params(spec.get("params", {}))
         if params.rate_hz is None and self.source.rate_hz is not None:
             # the orientation filters' time constants are set for the nominal rate: the source's own
             params = dataclasses.replace(params, rate_hz=float(self.source.rate_hz))
