@@ -31,8 +31,7 @@ def perturbed(rec: Recording, c: dict[str, Any], seed: int) -> tuple[Recording, 
     if "drop" in c:
         keep = rng.random(len(rec)) >= c["drop"]
         keep[0] = True
-    rows = {f.name: getattr(rec, f.name) for f in dataclasses.fields(rec)}
-    out = Recording(**{k: None if v is None else v[keep] for k, v in rows.items()})  # type: ignore[arg-type]
+    out = rec.rows(keep)
     if "stamp_jitter" in c:
         period = float(np.median(np.diff(out.t)))
         t = out.t + rng.uniform(-c["stamp_jitter"], c["stamp_jitter"], len(out)) * period

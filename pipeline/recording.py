@@ -98,6 +98,18 @@ class Recording:
             mag2=m2,
         )
 
+    def rows(self, keep: NDArray[np.bool_]) -> Recording:
+        """The rows where ``keep`` (N,) is True, as a new recording (e.g. lost packets)."""
+        return Recording(
+            t=self.t[keep],
+            gyr1=self.gyr1[keep],
+            acc1=self.acc1[keep],
+            gyr2=self.gyr2[keep],
+            acc2=self.acc2[keep],
+            mag1=None if self.mag1 is None else self.mag1[keep],
+            mag2=None if self.mag2 is None else self.mag2[keep],
+        )
+
     def slice(self, start: int, stop: int) -> Recording:
         """Rows ``start:stop`` as a new recording."""
         return Recording(

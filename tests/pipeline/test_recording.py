@@ -464,3 +464,18 @@ def test_hash_is_not_a_comment() -> None:
     cells[6] = "9.8 # resting"
     err = error_for(HEADER_6D + "\n" + ",".join(cells) + "\n")
     assert (err.row, err.column, err.value) == (2, "acc1_z", "9.8 # resting")
+
+
+def test_rows_keeps_the_chosen_rows_of_every_column() -> None:
+    rec = moving_recording(20)
+    rec = Recording(
+        t=rec.t, gyr1=rec.gyr1, acc1=rec.acc1, gyr2=rec.gyr2, acc2=rec.acc2, mag1=rec.acc1, mag2=rec.acc2
+    )
+    keep = np.arange(20) % 3 != 1
+    out = rec.rows(keep)
+    assert len(out) == int(keep.sum())
+    np.testing.assert_array_equal(out.t, rec.t[keep])
+    np.testing.assert_array_equal(out.gyr2, rec.gyr2[keep])
+    assert out.mag2 is not None and rec.mag2 is not None
+    np.testing.assert_array_equal(out.mag2, rec.mag2[keep])
+    assert rec.slice(0, 5).rows(np.ones(5, dtype=bool)).mag1 is not None

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 
@@ -19,8 +17,7 @@ def test_dropped_samples_do_not_cost_the_angle() -> None:
     rec, truth = sim.recording, sim.truth
     keep = np.random.default_rng(200).random(len(rec.t)) > 0.05
     keep[0] = True
-    rows = {f.name: getattr(rec, f.name) for f in dataclasses.fields(rec)}
-    dropped = type(rec)(**{k: None if v is None else v[keep] for k, v in rows.items()})
+    dropped = rec.rows(keep)
     r = process(dropped, seed=0)
     late = truth.t[keep] >= 10.0
     e = r.angle_deg[late] - truth.angle_deg[keep][late]
