@@ -67,6 +67,19 @@ def test_real_hinge_accuracy_after_convergence(recording) -> None:  # type: igno
     assert result.j1[-1] @ result.j2[-1] > 0.9
 
 
+def test_real_hinge_with_lost_packets(recording) -> None:  # type: ignore[no-untyped-def]
+    """5 % of the rows dropped at random, true times kept: each remaining interval is integrated, so
+    t >= 10 s stays within 2° (measured 1.2°; 6.4° when VQF integrated its nominal step, 11e5ff6)."""
+    keep = np.random.default_rng(302).random(len(recording)) >= 0.05
+    keep[0] = True
+    result = process(recording.rows(keep), seed=0)
+    gt = np.loadtxt(GT, delimiter=",", skiprows=1)
+    late = gt[:, 0] >= 10.0
+    truth = np.interp(result.t, gt[:, 0], gt[:, 1])
+    rmse = _rmse_after_offset(result.angle_deg[result.t >= 10.0], truth[result.t >= 10.0])
+    assert late.any() and rmse < 2.0, rmse
+
+
 def test_frames_and_summary(recording) -> None:  # type: ignore[no-untyped-def]
     rec = recording.slice(0, 700)
     pipe = KneePipeline(PipelineParams(rate_hz=rec.rate_hz), rng=np.random.default_rng(0))
