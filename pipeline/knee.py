@@ -13,7 +13,7 @@ Stages per sample pair (sensor 1 thigh/proximal, sensor 2 shank/distal):
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -306,7 +306,7 @@ class KneePipeline:
         if not dt > 0:
             raise ValueError(f"time must increase: t={sample.t!r} after {self._prev_t!r}")
         if self._rate_steps is not None and self._prev_t is not None:
-            self._learn_rate(np.array([dt]))
+            self._learn_rate((dt,))
         dt_o = min(dt, MAX_GAP_S)
         if dt > MAX_GAP_S:
             self._restart_orientation()
@@ -386,7 +386,7 @@ class KneePipeline:
             for _ in range(2)
         ]
 
-    def _learn_rate(self, dt: FloatArray) -> None:
+    def _learn_rate(self, dt: Iterable[float]) -> None:
         """Collect intervals (s) until RATE_LEARN_N; then set the rate, restarting the filters if off."""
         steps = self._rate_steps
         assert steps is not None

@@ -74,9 +74,9 @@ def test_real_hinge_with_lost_packets(recording) -> None:  # type: ignore[no-unt
     keep[0] = True
     result = process(recording.rows(keep), seed=0)
     gt = np.loadtxt(GT, delimiter=",", skiprows=1)
-    late = gt[:, 0] >= 10.0
+    late = result.t >= 10.0
     truth = np.interp(result.t, gt[:, 0], gt[:, 1])
-    rmse = _rmse_after_offset(result.angle_deg[result.t >= 10.0], truth[result.t >= 10.0])
+    rmse = _rmse_after_offset(result.angle_deg[late], truth[late])
     assert late.any() and rmse < 2.0, rmse
 
 
