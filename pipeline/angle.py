@@ -509,37 +509,49 @@ def _restart_flexion_sign(st: FloatArray) -> None:
 
 
 @nb.njit(cache=True)
-def score_branches(st: FloatArray, ev: FloatArray, j1: FloatArray, delta: float, work: FloatArray) -> None:
-    """st[A_E0 + b] := mean over the evidence window of ‖(u1 − Rz(δ + bπ) u2) × R1 j1‖² (rad²/s²).
+def score_branches(
+    st: FloatArray, ev: FloatArray, j1: FloatArray, delta: float, work: FloatArray, own_line: bool
+) -> None:
+    """st[A_E0 + b] := mean over the evidence window of the relative rate's squared distance from
+    the axis line in sensor 1's frame, v = R1ᵀ(u1 − Rz(δ + bπ) u2) (rad²/s²).
 
-    Under the right branch the relative angular rate is parallel to the axis (a hinge); under the
-    wrong one it is not, unless the axis is horizontal and the motion planar (then both score alike).
+    Under the right branch the relative angular rate stays on the knee axis (a hinge); under the
+    wrong one it does not, unless the axis is horizontal and the motion planar (then both score
+    alike). The line is today's axis j1, or with ``own_line`` each branch's own best line (trace −
+    λ_max of Σ v vᵀ): before the cloud has converged its axis can be 10-15° off, and the residual
+    of such an axis differs between the branches by the thigh's own rate (in a squat the wrong
+    branch's relative rate, nearly the segments' rates cancelling, is small), which picked the
+    wrong branch; each branch fitted alike is the fair comparison then.
     """
     r = np.empty((3, 3))
-    h, u2b, tmp = work[3], work[4], work[5]
+    u2b, tmp, v = work[3], work[4], work[5]
     n = int(st[A_EV_N])
-    s0 = 0.0
-    s1 = 0.0
     sr = 0.0
+    scat = np.zeros((2, 3, 3))
     for i in range(n):
         for k in range(6):
             sr += ev[i, k] * ev[i, k]
         quat_to_matrix(ev[i, 6:10], r)
-        _matvec(r, j1, h)
         for b in range(2):
             _rotz(delta + b * math.pi, ev[i, 3:6], u2b)
             for k in range(3):
                 tmp[k] = ev[i, k] - u2b[k]
-            cx = tmp[1] * h[2] - tmp[2] * h[1]
-            cy = tmp[2] * h[0] - tmp[0] * h[2]
-            cz = tmp[0] * h[1] - tmp[1] * h[0]
-            e = cx * cx + cy * cy + cz * cz
-            if b == 0:
-                s0 += e
-            else:
-                s1 += e
-    st[A_E0] = s0 / n
-    st[A_E1] = s1 / n
+            for k in range(3):
+                v[k] = r[0, k] * tmp[0] + r[1, k] * tmp[1] + r[2, k] * tmp[2]
+            for a in range(3):
+                for c in range(3):
+                    scat[b, a, c] += v[a] * v[c]
+    for b in range(2):
+        if own_line:
+            lam = np.linalg.eigvalsh(scat[b])
+            e = lam[0] + lam[1]
+        else:
+            # Σ ‖v × j1‖² = tr S − j1ᵀ S j1 (j1 unit)
+            e = scat[b, 0, 0] + scat[b, 1, 1] + scat[b, 2, 2]
+            for a in range(3):
+                for c in range(3):
+                    e -= j1[a] * scat[b, a, c] * j1[c]
+        st[A_E0 + b] = max(e, 0.0) / n
     st[A_EV_RATE] = sr / n
 
 
@@ -665,7 +677,7 @@ def heading_and_branch(
             st[A_EV_N] = min(st[A_EV_N] + 1.0, N_EV)
         if st[A_EV_MT] - st[A_EV_EVAL] >= EV_EVERY_S and st[A_EV_N] >= EV_MIN_ROWS:
             st[A_EV_EVAL] = st[A_EV_MT]
-            score_branches(st, ev, j1, st[A_DELTA], work)
+            score_branches(st, ev, j1, st[A_DELTA], work, not converged)
             score_joint_branches(
                 ev[:, EV_JOINT:], int(st[A_EV_N]), st[A_DELTA], cfg[K_JOINT_LEVER], st[A_EA0 : A_EA0 + 3]
             )

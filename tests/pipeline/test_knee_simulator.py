@@ -233,6 +233,18 @@ def test_short_free_motion_with_soft_tissue_and_magnetometers() -> None:
         assert _rmse(err, remove_offset=True) < 4.0, seed
 
 
+def test_short_squats_without_magnetometers_keep_the_branch_of_an_unconverged_axis() -> None:
+    """12 s of squats, 6D, soft tissue: before the cloud converges its axis is 10-15° off, and the
+    residual of that axis made the wrong heading branch look better (in a squat the wrong branch's
+    relative rate nearly cancels). Each branch is scored on its own best line then (whole RMSE
+    15.0° and 17.3° on seeds 3 and 5 at 7d885f6; 3.7° and 2.9° now)."""
+    for seed in (3, 5):
+        truth, result = _run(
+            seed, exercise="squats", duration_s=12.0, magnetometer=False, soft_tissue=True, off_axis_deg=4.0
+        )
+        assert _rmse(result.angle_deg - truth.angle_deg, remove_offset=True) < 6.0, seed
+
+
 def test_squats_with_one_magnetometer_turned_150_degrees_from_the_start() -> None:
     """Both magnetometers deliver, with sane norm and dip, but sensor 2's north is 150° off for the
     whole recording. The magnetometers' preferred branch (δ ≈ 0) is then the wrong one; once the
