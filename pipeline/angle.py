@@ -457,7 +457,9 @@ def track_zero_pose(
         st[A_ZERO_REQ] = 0.0
         events |= EV_ZERO_POSE
     elif cfg[K_ZP_AUTO] != 0.0 and st[A_ZERO_KIND] <= 2.0 and st[A_CUR_N] > 0.0:
-        started_early = st[A_CUR_T0] <= cfg[K_ZP_AUTO_WITHIN]
+        # "at the start" counts from the first sample (A_T), not from the clock's origin: a recording
+        # stamped with the device's uptime or the Unix time starts far from t = 0
+        started_early = st[A_T] - (t - st[A_CUR_T0]) <= cfg[K_ZP_AUTO_WITHIN]
         if st[A_ZERO_KIND] == 1.0 and started_early and cur_dur >= cfg[K_ZP_WINDOW]:
             st[A_ZERO_KIND] = 2.0
             st[A_AUTO_ACTIVE] = 1.0

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -54,3 +56,23 @@ def test_an_unknown_rate_is_measured_online_and_in_blocks_alike() -> None:
         ]
         np.testing.assert_array_equal(np.concatenate([p.angle_deg for p in parts]), angles)
         assert batch.rate_hz == pytest.approx(40.0)
+
+
+def test_the_clock_origin_does_not_change_the_angle() -> None:
+    """A recording stamped with the Unix time (or a device's uptime) is the same recording: the
+    automatic zero pose looks for the still period within seconds of the *first sample*. It looked
+    within 5 s of t = 0, so such a file took its zero from the first sample alone (raw RMSE
+    t >= 10 s 0.07° -> 0.34° for this one on 7d885f6)."""
+    sim = simulate(
+        SimParams(exercise="squats", magnetometer=False, duration_s=30.0), np.random.default_rng(0)
+    )
+    rec, truth = sim.recording, sim.truth
+    late = truth.t >= 10.0
+    angles = []
+    for origin in (0.0, 1.7e9):
+        r = process(dataclasses.replace(rec, t=rec.t + origin), seed=0)
+        raw = float(np.sqrt(np.mean((r.angle_deg[late] - truth.angle_deg[late]) ** 2)))
+        assert raw < 0.2, (origin, raw)
+        angles.append(r.angle_deg[late])
+    # (during start-up a branch switch a sample earlier or later is rounding: compare after it)
+    assert float(np.max(np.abs(angles[1] - angles[0]))) < 0.1
