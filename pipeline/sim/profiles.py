@@ -37,7 +37,7 @@ class KnotProfile:
     """Piecewise smootherstep between knots: value ``values[i]`` at ``times[i]``, at rest at every knot.
 
     Attributes:
-        times: (K,) s, strictly increasing.
+        times: (K,) s, non-decreasing (two knots at one time make a step).
         values: (K,) any unit; constant before the first and after the last knot.
     """
 
@@ -51,7 +51,11 @@ class KnotProfile:
         i = np.clip(np.searchsorted(self.times, tt, side="right") - 1, 0, self.times.shape[0] - 2)
         t0, t1 = self.times[i], self.times[i + 1]
         v0, v1 = self.values[i], self.values[i + 1]
-        return v0 + (v1 - v0) * smootherstep((tt - t0) / (t1 - t0))
+        # a zero-length segment (two knots at one time: no still period before the first move) is
+        # a step, already taken
+        span = t1 - t0
+        x = np.divide(tt - t0, span, out=np.ones_like(tt * span), where=span > 0)
+        return v0 + (v1 - v0) * smootherstep(x)
 
 
 @dataclass(frozen=True, slots=True)

@@ -380,6 +380,18 @@ def test_short_recordings_are_allowed() -> None:
     validate(s.recording)
 
 
+@pytest.mark.parametrize("exercise", ["walking", "squats", "knee_extension", "free"])
+@pytest.mark.filterwarnings("error")
+def test_motion_from_the_first_sample(exercise: str) -> None:
+    """stand_still_s = 0: the knee moves from the first sample (two profile knots at t = 0 divided
+    by zero before), and the protocol is the same as after a still start."""
+    s = sim(3, exercise=exercise, duration_s=12.0, stand_still_s=0.0)
+    validate(s.recording)
+    assert np.isfinite(s.truth.angle_deg).all()
+    assert s.truth.moving[: int(0.5 * 100)].any()
+    assert s.truth.angle_deg.max() > 40.0
+
+
 @pytest.mark.parametrize(
     ("field", "value"),
     [
