@@ -456,6 +456,12 @@ def track_zero_pose(
             select_zero(st, zq, q1, q2, cur_dur)
         st[A_ZERO_REQ] = 0.0
         events |= EV_ZERO_POSE
+        # the clinician's zero is the straight leg: f was decided on excursions from the old zero
+        # (a seated pose the automatic zero took for standing reads the extensions as flexion, and
+        # the locked f kept them negative after this request). Decide it again from this one. (Not
+        # for the automatic zero: a lock from motion before it was decided from the first sample,
+        # usually the better guess of standing.)
+        st[A_FLEX_LOCKED] = 0.0
     elif cfg[K_ZP_AUTO] != 0.0 and st[A_ZERO_KIND] <= 2.0 and st[A_CUR_N] > 0.0:
         # "at the start" counts from the first sample (A_T), not from the clock's origin: a recording
         # stamped with the device's uptime or the Unix time starts far from t = 0

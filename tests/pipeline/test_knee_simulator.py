@@ -114,6 +114,29 @@ def test_explicit_zero_pose_applies_at_once() -> None:
 # Cases that failed on some seeds before the heading branch was scored over a window with the current
 # axis and decided, without a magnetometer, by the accelerometers' joint-centre fit (BENCHMARKS.md):
 # planar motion about a horizontal axis leaves the gyros unable to tell the branches apart.
+@pytest.mark.parametrize("seed", [0, 1])
+def test_explicit_zero_pose_on_the_straight_leg_makes_seated_extensions_flexion(seed: int) -> None:
+    """A seated session that sat down at once: the automatic zero took the seated rest for standing,
+    and the flexion sign locked on it read the extensions as flexion. The clinician then sets the
+    zero with the leg held straight; f must be decided again from that zero, not kept (raw RMSE
+    139° and 137° on 7d885f6: the knee read negative)."""
+    from pipeline import KneePipeline, PipelineParams
+
+    sim = simulate(
+        SimParams(exercise="knee_extension", magnetometer=False, duration_s=30.0, stand_still_s=0.0),
+        np.random.default_rng(seed),
+    )
+    rec, truth = sim.recording, sim.truth
+    held = np.flatnonzero((truth.t > 3.0) & (truth.angle_deg < 2.0))[0] + 70  # 0.7 s into the first hold
+    pipe = KneePipeline(PipelineParams(rate_hz=100.0), rng=np.random.default_rng(seed))
+    for i in range(held):
+        pipe.update(rec.sample(i))
+    pipe.set_zero_pose()
+    angle = np.array([pipe.update(rec.sample(i)).angle_deg for i in range(held, len(rec))])
+    late = truth.t[held:] >= truth.t[held] + 1.0
+    assert _rmse(angle[late] - truth.angle_deg[held:][late]) < 3.0
+
+
 @pytest.mark.parametrize(
     ("kw", "seeds", "tol_deg"),
     [
