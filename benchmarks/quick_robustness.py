@@ -6,7 +6,8 @@ Seeds 0-2; RMSE over the whole recording after removing the mean offset, and for
 automatic zero pose (no offset removed). Rows with ``drop`` lose that share of their rows at random
 (true times kept: dropped packets); ``stamp_jitter`` moves each timestamp by up to ± that share of
 the period while the samples stay regular (host-side stamps); ``live`` feeds the samples one by one
-to a pipeline left at the nominal 100 Hz (a serial bridge that does not say its rate).
+to a pipeline left at the nominal 100 Hz (a serial bridge that does not say its rate); ``clock``
+adds that many seconds to every timestamp (a file stamped with the Unix time).
 """
 
 import dataclasses
@@ -21,7 +22,7 @@ from pipeline import KneePipeline, PipelineParams, process
 from pipeline.recording import Recording
 from pipeline.simulate import SimParams, simulate
 
-TRANSFORMS = ("drop", "stamp_jitter", "live")
+TRANSFORMS = ("drop", "stamp_jitter", "live", "clock")
 
 
 def perturbed(rec: Recording, c: dict[str, Any], seed: int) -> tuple[Recording, np.ndarray]:
@@ -36,6 +37,8 @@ def perturbed(rec: Recording, c: dict[str, Any], seed: int) -> tuple[Recording, 
         period = float(np.median(np.diff(out.t)))
         t = out.t + rng.uniform(-c["stamp_jitter"], c["stamp_jitter"], len(out)) * period
         out = dataclasses.replace(out, t=t)
+    if "clock" in c:
+        out = dataclasses.replace(out, t=out.t + c["clock"])
     return out, keep
 
 
@@ -64,6 +67,9 @@ cases: list[dict[str, Any]] = [
     dict(stamp_jitter=0.15, rate_hz=40.0),
     dict(live=True, rate_hz=40.0),
     dict(live=True, rate_hz=40.0, magnetometer=False),
+    dict(clock=1.7e9),
+    dict(stand_still_s=0.0),
+    dict(stand_still_s=0.0, magnetometer=False),
 ]
 ex: Any = sys.argv[1] if len(sys.argv) > 1 else "walking"
 for c in cases:
