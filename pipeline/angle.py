@@ -7,10 +7,11 @@ Per sample, with Rₙ = q_earth_sensorₙ as matrices and the current axis estim
    way in the horizontal plane, so δ = heading(R1 j1) − heading(R2 j2) is low-passed on the *doubled*
    angle (sign-free, weighted by how horizontal the axis is); R2 is replaced by Rz(δ) R2.
 2. **Branch**: δ is known modulo π. The branch (δ or δ + π) is the one under which the relative angular
-   rate is parallel to the axis, ‖(R1 g1 − Rz(δ) R2 g2) × R1 j1‖ small, re-scored every 0.25 s of
-   motion over a 10 s window with the current axis and switched only on decisive evidence; with a
-   magnetometer δ ≈ 0 is the prior; without one, where the gyros cannot tell (planar motion about a
-   horizontal axis), the accelerometers' joint-centre fit decides (``pipeline.joint_center``), and an
+   rate is parallel to the axis (the current axis once converged, each branch's best line before),
+   re-scored every 0.25 s of motion over a 10 s window and switched only on decisive evidence; with
+   a magnetometer δ ≈ 0 is the prior; where the gyros cannot tell (planar motion about a horizontal
+   axis), the accelerometers' joint-centre fit decides (``pipeline.joint_center``; with a
+   magnetometer, where it is decisive against that prior), and an
    impossible angle (> 170°) on an undecided branch switches it. j2's sign s then follows from the
    3-D agreement of R1 j1 and Rz(δ) R2 j2.
 3. **Eq. 3.9**: α_m = signed angle between R1(j1 × c) and Rz(δ)R2(s j2 × c) about the joint axis;
@@ -710,8 +711,21 @@ def heading_and_branch(
                 # both sensors see the magnetic field: their headings already agree, δ ≈ 0 is the
                 # natural branch; only decisive gyro evidence (a disturbed field) overrides it
                 preferred = 0 if abs(wrap_pi(st[A_DELTA])) <= 0.5 * math.pi else 1
-                if preferred != cur and not (trusted and _decisive(cfg, st, cur, True)):
+                # ... and so do the accelerometers where the gyros cannot tell (a seated extension
+                # with one sensor's north turned from the first sample: neither the gyros nor the
+                # relative-orientation fit can refute it there, the knee's acceleration can)
+                kept = trusted and (_decisive(cfg, st, cur, True) or _joint_decisive(cfg, st, cur))
+                if preferred != cur and not kept:
                     st[A_BRANCH] = float(preferred)
+                    _restart_flexion_sign(st)
+                    events |= EV_BRANCH
+                elif (
+                    preferred == cur
+                    and trusted
+                    and not _decisive(cfg, st, cur, False)
+                    and _joint_decisive(cfg, st, other)
+                ):
+                    st[A_BRANCH] = float(other)
                     _restart_flexion_sign(st)
                     events |= EV_BRANCH
             elif trusted and not _decisive(cfg, st, cur, False) and _joint_decisive(cfg, st, other):

@@ -279,6 +279,18 @@ def test_squats_with_one_magnetometer_turned_150_degrees_from_the_start() -> Non
         assert _rmse(result.angle_deg[late] - truth.angle_deg[late]) < 4.0, seed
 
 
+@pytest.mark.parametrize("offset_deg", [90.0, 150.0])
+def test_seated_extensions_with_one_magnetometer_turned_from_the_start(offset_deg: float) -> None:
+    """Seated extensions, sensor 2's north turned for the whole recording: planar motion about a
+    horizontal axis, so neither the gyros nor the relative-orientation fit can refute the
+    magnetometers' branch; the knee's acceleration seen from both sensors can (late RMSE 105-141°
+    at 150° and 40° at 90° seed 1 on 3920411)."""
+    for seed in range(3):
+        truth, result = _run(seed, exercise="knee_extension", mag_heading_offset_deg=offset_deg)
+        late = truth.t >= 10.0
+        assert _rmse(result.angle_deg[late] - truth.angle_deg[late]) < 2.0, seed
+
+
 def test_walking_with_one_magnetometer_turned_150_degrees_from_the_start() -> None:
     """As above, in walking: the gyros' own fit of the magnetometers' heading offset lands on the other
     branch (about −30°, nearly planar motion), the relative-orientation fit does not (late RMSE
