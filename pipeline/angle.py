@@ -714,15 +714,18 @@ def heading_and_branch(
                 # ... and so do the accelerometers where the gyros cannot tell (a seated extension
                 # with one sensor's north turned from the first sample: neither the gyros nor the
                 # relative-orientation fit can refute it there, the knee's acceleration can)
-                kept = trusted and (_decisive(cfg, st, cur, True) or _joint_decisive(cfg, st, cur))
+                # (the joint-centre fit does not use the axis, only δ: a roughly known axis will do)
+                kept = (trusted and _decisive(cfg, st, cur, True)) or (
+                    axis_ok and _joint_decisive(cfg, st, cur)
+                )
                 if preferred != cur and not kept:
                     st[A_BRANCH] = float(preferred)
                     _restart_flexion_sign(st)
                     events |= EV_BRANCH
                 elif (
                     preferred == cur
-                    and trusted
-                    and not _decisive(cfg, st, cur, False)
+                    and axis_ok
+                    and not (trusted and _decisive(cfg, st, cur, False))
                     and _joint_decisive(cfg, st, other)
                 ):
                     st[A_BRANCH] = float(other)
