@@ -609,14 +609,17 @@ def heading_and_branch(
     cfg: FloatArray, st: FloatArray, r1: FloatArray, r2: FloatArray, j1: FloatArray, j2: FloatArray,
     g1: FloatArray, g2: FloatArray, dt: float, moving: bool, converged: bool, mag_recent: bool,
     work: FloatArray, q1: FloatArray, ev: FloatArray, axis_ok: bool, a1: FloatArray, a2: FloatArray,
-    jrow: FloatArray, psi_fit: float,
+    jrow: FloatArray, psi_fit: float, psi_early: float,
 ) -> int:  # fmt: skip
     """Update the hinge-based relative heading δ and its branch. Returns EV_BRANCH on a switch.
 
     ``jrow`` (N_JCOL,) is scratch for this sample's joint-centre row. ``psi_fit`` (rad, NaN if none)
     is the axis stage's relative-orientation fit of the same heading, branch included, where it is
     decisive (``pipeline.axis.relative.fit_relative``): it then picks the branch nearer to it, since
-    it weighs all data so far and not the samples of today's axis.
+    it weighs all data so far and not the samples of today's axis. ``psi_early`` (rad, NaN if none) is
+    the same fit on less motion than that needs: it switches the branch only where the
+    accelerometers lean the same way and the gyros do not decisively keep the current one (the
+    first squat of a short recording; alone, an early fit of walking took the rigid-body mode).
 
     The branch is re-scored every EV_EVERY_S of motion over the evidence window (``ev``, see N_EV)
     with today's axis and δ.
@@ -696,14 +699,24 @@ def heading_and_branch(
             # roughly known axis (``axis_ok``) without a magnetometer, a converged one to overrule
             # the magnetometer's prior
             trusted = converged if mag_recent else axis_ok
+            # an early fit against the current branch that the accelerometers lean to, the gyros not
+            # decisively against it ...
+            early = (
+                psi_early == psi_early
+                and abs(wrap_pi(st[A_DELTA] + cur * math.pi - psi_early)) > 0.5 * math.pi
+                and _joint_favours(cfg, st, other)
+                and not (trusted and _decisive(cfg, st, cur, False))
+            )
+            # ... or decisive gyros the accelerometers do not clearly contradict (in near-planar
+            # motion the gyro residuals differ by axis error and soft tissue only, the knee's
+            # acceleration does not)
+            gyros = trusted and _decisive(cfg, st, other, mag_recent) and not _joint_favours(cfg, st, cur)
             if psi_fit == psi_fit:
                 if abs(wrap_pi(st[A_DELTA] + cur * math.pi - psi_fit)) > 0.5 * math.pi:
                     st[A_BRANCH] = float(other)
                     _restart_flexion_sign(st)
                     events |= EV_BRANCH
-            # the accelerometers veto a switch they clearly contradict: in near-planar motion the
-            # gyro residuals differ by axis error and soft tissue only, the knee's acceleration does not
-            elif trusted and _decisive(cfg, st, other, mag_recent) and not _joint_favours(cfg, st, cur):
+            elif early or gyros:
                 st[A_BRANCH] = float(other)
                 _restart_flexion_sign(st)
                 events |= EV_BRANCH

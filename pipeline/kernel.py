@@ -48,6 +48,7 @@ from pipeline.axis.particle_filter import (
     S_SPREAD1,
     S_SPREAD2,
     axis_step,
+    relative_fit_early,
     relative_fit_settled,
 )
 from pipeline.joint_center import N_JCOL
@@ -57,6 +58,7 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 MAG_REFUTED_RAD = math.radians(45.0)  # see run_block: the magnetometers' relative heading is refuted
+EARLY_FIT_S = 0.5  # s of motion from which the relative-orientation fit may hint at the branch
 
 
 # output columns of run_block
@@ -138,9 +140,17 @@ def run_block(
         # of data (just after a re-initialisation a fit on half a second of walking can look like
         # a squat's rigid-body mode), and without magnetometers (with them their north decides)
         psi_fit = asc[S_ORI_PSI] if decisive_fit and not mag_ok else math.nan
+        # ... and before those seconds, the same fit as a hint the accelerometers must confirm
+        early = (
+            not fit_ok
+            and not mag_ok
+            and asc[S_ORI_FLIP] > acfg[C_ORI_BRANCH]
+            and relative_fit_early(acfg, asc, rel, EARLY_FIT_S)
+        )
+        psi_early = asc[S_ORI_PSI] if early else math.nan
         events |= heading_and_branch(
             kcfg, kst, r1, r2, est[0], est[1], g1[k], g2[k], dt, not still, asc[S_CONVERGED] != 0.0,
-            mag_ok, work, q1[k], ev, axis_ok, a1[k], a2[k], jrow, psi_fit,
+            mag_ok, work, q1[k], ev, axis_ok, a1[k], a2[k], jrow, psi_fit, psi_early,
         )  # fmt: skip
         rotz_matrix(kst[A_DELTA_FULL], rz)
         if thesis:

@@ -525,6 +525,13 @@ def relative_fit_settled(cfg: FloatArray, sc: FloatArray, rel: FloatArray) -> bo
 
 
 @nb.njit(cache=True)
+def relative_fit_early(cfg: FloatArray, sc: FloatArray, rel: FloatArray, min_s: float) -> bool:
+    """The last relative-orientation fit is trusted (as in ``relative_fit_settled``) and rests on at
+    least ``min_s`` of motion (s), fewer than C_ORI_BRANCH_S: an early fit, a hint to be confirmed."""
+    return _relative_trusted(cfg, sc, cfg[C_ORI_MIN_VAR]) and rel[R_W, 0, 0] >= min_s
+
+
+@nb.njit(cache=True)
 def _relative_move(
     cfg: FloatArray, sc: FloatArray, p1: FloatArray, p2: FloatArray, logw: FloatArray, w: FloatArray,
     est: FloatArray, rng: np.random.Generator, stat: FloatArray, use_moves: bool, rel: FloatArray,

@@ -279,6 +279,17 @@ def test_squats_with_one_magnetometer_turned_150_degrees_from_the_start() -> Non
         assert _rmse(result.angle_deg[late] - truth.angle_deg[late]) < 4.0, seed
 
 
+def test_first_squat_of_a_short_recording_takes_the_early_fit_the_accelerometers_confirm() -> None:
+    """12 s of squats, 6D, soft tissue, seed 4: the relative-orientation fit has the right heading
+    from 0.65 s of motion (flip ratio 19-35) but decides alone only from 4 s; the accelerometers
+    lean the same way, not decisively. Together they take the branch during the first squat (whole
+    RMSE 20.9° on 7d3cec0)."""
+    truth, result = _run(
+        4, exercise="squats", duration_s=12.0, magnetometer=False, soft_tissue=True, off_axis_deg=4.0
+    )
+    assert _rmse(result.angle_deg - truth.angle_deg, remove_offset=True) < 6.0
+
+
 @pytest.mark.parametrize("offset_deg", [90.0, 150.0])
 def test_seated_extensions_with_one_magnetometer_turned_from_the_start(offset_deg: float) -> None:
     """Seated extensions, sensor 2's north turned for the whole recording: planar motion about a
