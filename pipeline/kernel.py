@@ -48,7 +48,7 @@ from pipeline.axis.particle_filter import (
     S_SPREAD1,
     S_SPREAD2,
     axis_step,
-    relative_fit_early,
+    relative_fit_rests_on,
     relative_fit_settled,
 )
 from pipeline.joint_center import N_JCOL
@@ -145,7 +145,7 @@ def run_block(
             not fit_ok
             and not mag_ok
             and asc[S_ORI_FLIP] > acfg[C_ORI_BRANCH]
-            and relative_fit_early(acfg, asc, rel, EARLY_FIT_S)
+            and relative_fit_rests_on(acfg, asc, rel, EARLY_FIT_S)
         )
         psi_early = asc[S_ORI_PSI] if early else math.nan
         events |= heading_and_branch(

@@ -517,18 +517,18 @@ def _relative_trusted(cfg: FloatArray, sc: FloatArray, min_variety: float) -> bo
 
 
 @nb.njit(cache=True)
+def relative_fit_rests_on(cfg: FloatArray, sc: FloatArray, rel: FloatArray, min_s: float) -> bool:
+    """The last relative-orientation fit is trusted (it saw the knee turn, one heading fitted it)
+    and rests on at least ``min_s`` of motion (s)."""
+    return _relative_trusted(cfg, sc, cfg[C_ORI_MIN_VAR]) and rel[R_W, 0, 0] >= min_s
+
+
+@nb.njit(cache=True)
 def relative_fit_settled(cfg: FloatArray, sc: FloatArray, rel: FloatArray) -> bool:
     """The last relative-orientation fit is trusted and rests on at least C_ORI_BRANCH_S of motion:
     its heading offset ψ̂ may then pull the particles' (the prior), decide the angle stage's branch
     where decisive, and refute the magnetometers' relative heading (``pipeline.kernel``)."""
-    return _relative_trusted(cfg, sc, cfg[C_ORI_MIN_VAR]) and rel[R_W, 0, 0] >= cfg[C_ORI_BRANCH_S]
-
-
-@nb.njit(cache=True)
-def relative_fit_early(cfg: FloatArray, sc: FloatArray, rel: FloatArray, min_s: float) -> bool:
-    """The last relative-orientation fit is trusted (as in ``relative_fit_settled``) and rests on at
-    least ``min_s`` of motion (s), fewer than C_ORI_BRANCH_S: an early fit, a hint to be confirmed."""
-    return _relative_trusted(cfg, sc, cfg[C_ORI_MIN_VAR]) and rel[R_W, 0, 0] >= min_s
+    return relative_fit_rests_on(cfg, sc, rel, cfg[C_ORI_BRANCH_S])
 
 
 @nb.njit(cache=True)
