@@ -711,6 +711,14 @@ def heading_and_branch(
             # motion the gyro residuals differ by axis error and soft tissue only, the knee's
             # acceleration does not)
             gyros = trusted and _decisive(cfg, st, other, mag_recent) and not _joint_favours(cfg, st, cur)
+            # ... and where the gyros do not keep the current branch, the knee's acceleration as seen
+            # from both sensors (planar motion about a horizontal axis: the gyros cannot tell). The
+            # joint-centre fit uses δ, not the axis: a roughly known axis will do
+            accel = (
+                axis_ok
+                and not (trusted and _decisive(cfg, st, cur, False))
+                and _joint_decisive(cfg, st, other)
+            )
             if psi_fit == psi_fit:
                 if abs(wrap_pi(st[A_DELTA] + cur * math.pi - psi_fit)) > 0.5 * math.pi:
                     st[A_BRANCH] = float(other)
@@ -724,10 +732,9 @@ def heading_and_branch(
                 # both sensors see the magnetic field: their headings already agree, δ ≈ 0 is the
                 # natural branch; only decisive gyro evidence (a disturbed field) overrides it
                 preferred = 0 if abs(wrap_pi(st[A_DELTA])) <= 0.5 * math.pi else 1
-                # ... and so do the accelerometers where the gyros cannot tell (a seated extension
-                # with one sensor's north turned from the first sample: neither the gyros nor the
-                # relative-orientation fit can refute it there, the knee's acceleration can)
-                # (the joint-centre fit does not use the axis, only δ: a roughly known axis will do)
+                # ... and so do the accelerometers (a seated extension with one sensor's north turned
+                # from the first sample: neither the gyros nor the relative-orientation fit can
+                # refute it there, the knee's acceleration can)
                 kept = (trusted and _decisive(cfg, st, cur, True)) or (
                     axis_ok and _joint_decisive(cfg, st, cur)
                 )
@@ -735,18 +742,11 @@ def heading_and_branch(
                     st[A_BRANCH] = float(preferred)
                     _restart_flexion_sign(st)
                     events |= EV_BRANCH
-                elif (
-                    preferred == cur
-                    and axis_ok
-                    and not (trusted and _decisive(cfg, st, cur, False))
-                    and _joint_decisive(cfg, st, other)
-                ):
+                elif preferred == cur and accel:
                     st[A_BRANCH] = float(other)
                     _restart_flexion_sign(st)
                     events |= EV_BRANCH
-            elif trusted and not _decisive(cfg, st, cur, False) and _joint_decisive(cfg, st, other):
-                # the gyros cannot tell (planar motion about a horizontal axis): the knee's
-                # acceleration, as seen from both sensors, can
+            elif accel:
                 st[A_BRANCH] = float(other)
                 _restart_flexion_sign(st)
                 events |= EV_BRANCH

@@ -127,7 +127,8 @@ def run_block(
         # 6D, and a preference for δ ≈ 0 no longer picks the wrong branch past 90°. (With agreeing
         # magnetometers neither fit fires in any benchmark case: accuracy.py is bit-identical.)
         fit_ok = relative_fit_settled(acfg, asc, rel)
-        decisive_fit = fit_ok and asc[S_ORI_FLIP] > acfg[C_ORI_BRANCH]
+        beats_flip = asc[S_ORI_FLIP] > acfg[C_ORI_BRANCH]  # ψ̂ beats ψ̂ + π decisively
+        decisive_fit = fit_ok and beats_flip
         refuted = (asc[S_MH_OBS] > acfg[C_MH_OBS_MIN] and abs(asc[S_MH_PSI]) > MAG_REFUTED_RAD) or (
             fit_ok and abs(wrap_pi(asc[S_ORI_PSI])) > MAG_REFUTED_RAD
         )
@@ -142,10 +143,7 @@ def run_block(
         psi_fit = asc[S_ORI_PSI] if decisive_fit and not mag_ok else math.nan
         # ... and before those seconds, the same fit as a hint the accelerometers must confirm
         early = (
-            not fit_ok
-            and not mag_ok
-            and asc[S_ORI_FLIP] > acfg[C_ORI_BRANCH]
-            and relative_fit_rests_on(acfg, asc, rel, EARLY_FIT_S)
+            not fit_ok and not mag_ok and beats_flip and relative_fit_rests_on(acfg, asc, rel, EARLY_FIT_S)
         )
         psi_early = asc[S_ORI_PSI] if early else math.nan
         events |= heading_and_branch(
