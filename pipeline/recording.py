@@ -9,6 +9,7 @@ Frames and units (the recording CSV contract, see README):
 
 from __future__ import annotations
 
+import builtins
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -100,26 +101,22 @@ class Recording:
 
     def rows(self, keep: NDArray[np.bool_]) -> Recording:
         """The rows where ``keep`` (N,) is True, as a new recording (e.g. lost packets)."""
-        return Recording(
-            t=self.t[keep],
-            gyr1=self.gyr1[keep],
-            acc1=self.acc1[keep],
-            gyr2=self.gyr2[keep],
-            acc2=self.acc2[keep],
-            mag1=None if self.mag1 is None else self.mag1[keep],
-            mag2=None if self.mag2 is None else self.mag2[keep],
-        )
+        return self._take(keep)
 
     def slice(self, start: int, stop: int) -> Recording:
         """Rows ``start:stop`` as a new recording."""
+        return self._take(slice(start, stop))
+
+    def _take(self, index: NDArray[np.bool_] | builtins.slice) -> Recording:
+        """Every column indexed alike (a boolean mask copies, a slice views)."""
         return Recording(
-            t=self.t[start:stop],
-            gyr1=self.gyr1[start:stop],
-            acc1=self.acc1[start:stop],
-            gyr2=self.gyr2[start:stop],
-            acc2=self.acc2[start:stop],
-            mag1=None if self.mag1 is None else self.mag1[start:stop],
-            mag2=None if self.mag2 is None else self.mag2[start:stop],
+            t=self.t[index],
+            gyr1=self.gyr1[index],
+            acc1=self.acc1[index],
+            gyr2=self.gyr2[index],
+            acc2=self.acc2[index],
+            mag1=None if self.mag1 is None else self.mag1[index],
+            mag2=None if self.mag2 is None else self.mag2[index],
         )
 
 
