@@ -759,11 +759,14 @@ def angle_step(
     cfg: FloatArray, st: FloatArray, zq: FloatArray, r1: FloatArray, r2: FloatArray,
     j1: FloatArray, j2: FloatArray, g1: FloatArray, g2: FloatArray, dt: float, converged: bool,
     spread_rad: float, r2c: FloatArray, rz: FloatArray, qtmp: FloatArray, work: FloatArray, j2s: FloatArray,
+    delta_prev: float,
 ) -> int:  # fmt: skip
     """Eq. 3.9 + zero pose + flexion sign + gyro fusion; writes st[A_ALPHA] (rad) and st[A_BIAS] (deg).
 
     ``rz`` (3, 3) holds Rz(st[A_DELTA_FULL]), built by the caller after ``heading_and_branch`` (the
     kernel uses the same matrix for the axis step); ``r2c`` (3, 3) is scratch for Rz(δ) R2.
+    ``delta_prev`` (rad) is st[A_DELTA_FULL] before this sample's ``heading_and_branch``: the change of
+    eq. 3.9 that δ's own update makes is not a knee motion, and the fused output takes it at once.
     """
     events = 0
     r2c[:, :] = rz @ r2
@@ -791,6 +794,24 @@ def angle_step(
     rzero2[:, :] = rz @ qtmp
     alpha_0 = eq39_angle(rzero1, rzero2, j1, j2s, work)
     meas = wrap_pi(alpha_m - alpha_0)
+    # what eq. 3.9 read with the previous δ: the difference is δ's correction (fast while the axis
+    # is new: δ from a wrong axis is worthless), which the gyro fusion must not low-pass like noise.
+    # (A branch change, δ + π, re-targets the output below anyway.)
+    d_step = wrap_pi(st[A_DELTA_FULL] - delta_prev)
+    meas_shift = 0.0
+    if (
+        d_step != 0.0
+        and abs(d_step) < 0.5 * math.pi
+        and not converged
+        and spread_rad < AXIS_OK_FACTOR * cfg[K_CONV_HINT]
+    ):
+        rzp = np.empty((3, 3))
+        rotz_matrix(delta_prev, rzp)
+        r2c[:, :] = rzp @ r2
+        alpha_mp = eq39_angle(r1, r2c, j1, j2s, work)
+        rzero2[:, :] = rzp @ qtmp
+        alpha_0p = eq39_angle(rzero1, rzero2, j1, j2s, work)
+        meas_shift = wrap_pi(meas - wrap_pi(alpha_mp - alpha_0p))
 
     if st[A_FLEX_LOCKED] != 0.0 and st[A_FLEX_FROZEN] == 0.0:
         # f was decided for the axis lines of that time: follow a sign flip of both, decide again
@@ -873,7 +894,7 @@ def angle_step(
         rate = f * (
             j2s[0] * g2[0] + j2s[1] * g2[1] + j2s[2] * g2[2] - (j1[0] * g1[0] + j1[1] * g1[1] + j1[2] * g1[2])
         )
-        pred = st[A_ALPHA] + dt * rate
+        pred = st[A_ALPHA] + dt * rate + f * meas_shift
         gain = min(1.0, dt / (cfg[K_FUSION_TAU] if converged else cfg[K_FUSION_TAU_UNCONV]))
         if st[A_ANCHOR_PENDING] != 0.0:
             # re-converging after a slip: neither eq. 3.9 nor the rate along the (unknown) new axis

@@ -146,6 +146,7 @@ def run_block(
             not fit_ok and not mag_ok and beats_flip and relative_fit_rests_on(acfg, asc, rel, EARLY_FIT_S)
         )
         psi_early = asc[S_ORI_PSI] if early else math.nan
+        delta_prev = kst[A_DELTA_FULL]
         events |= heading_and_branch(
             kcfg, kst, r1, r2, est[0], est[1], g1[k], g2[k], dt, not still, asc[S_CONVERGED] != 0.0,
             mag_ok, work, q1[k], ev, axis_ok, a1[k], a2[k], jrow, psi_fit, psi_early,
@@ -183,6 +184,7 @@ def run_block(
             qtmp,
             work,
             j2s,
+            delta_prev,
         )
         if events & (EV_ZERO_POSE | EV_BRANCH):
             rom_restart(rst)

@@ -1,0 +1,73 @@
+"""The angle stage alone (``pipeline.angle.angle_step``) on hand-built poses."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+import pipeline.angle as angle_stage
+
+# the thigh sensor pitched and turned since the zero pose, the knee flexed 40° about sensor 1's y axis;
+# sensor 2 mounted at an arbitrary rotation M on the shank
+M = Rotation.from_euler("xyz", [20, -50, 70], degrees=True).as_matrix()
+R1_ZERO, R2_ZERO = np.eye(3), M
+R1 = Rotation.from_euler("YZ", [30, 60], degrees=True).as_matrix()
+R2 = R1 @ Rotation.from_euler("y", 40, degrees=True).as_matrix() @ M
+J1 = np.array([0.0, 1.0, 0.0])
+J2 = M.T @ J1
+
+
+class Stage:
+    """One angle-stage state fed the same still pose sample after sample (rates zero)."""
+
+    def __init__(self) -> None:
+        self.cfg = angle_stage.AngleParams().to_array()
+        self.st, self.zq, _ = angle_stage.new_angle_state()
+        self.zq[angle_stage.ZQ1] = Rotation.from_matrix(R1_ZERO).as_quat(scalar_first=True)
+        self.zq[angle_stage.ZQ2] = Rotation.from_matrix(R2_ZERO).as_quat(scalar_first=True)
+        self.scratch = [np.empty((3, 3)), np.empty((3, 3)), np.empty((6, 3)), np.empty(3)]
+
+    def step(self, delta_deg: float, *, converged: bool, spread_deg: float = 10.0) -> float:
+        """One 10 ms sample with the hinge heading δ now at ``delta_deg``; returns the output, deg."""
+        prev = self.st[angle_stage.A_DELTA_FULL]
+        self.st[angle_stage.A_DELTA_FULL] = math.radians(delta_deg)
+        rz = np.empty((3, 3))
+        angle_stage.rotz_matrix(self.st[angle_stage.A_DELTA_FULL], rz)
+        r2c, qtmp, work, j2s = self.scratch
+        zero = np.zeros(3)
+        angle_stage.angle_step(
+            self.cfg, self.st, self.zq, R1, R2, J1, J2, zero, zero, 0.01, converged,
+            math.radians(spread_deg), r2c, rz, qtmp, work, j2s, prev,
+        )  # fmt: skip
+        return math.degrees(self.st[angle_stage.A_ALPHA])
+
+
+def test_the_pose_reads_its_flexion_with_the_right_heading() -> None:
+    assert math.isclose(Stage().step(0.0, converged=False), 40.0, abs_tol=1e-9)
+
+
+def test_a_heading_correction_on_a_new_axis_reaches_the_output_at_once() -> None:
+    """δ learned on an earlier, wrong axis (30° off) is corrected in one sample while the new axis is
+    roughly known but not yet converged: the output must not lag behind (it read 52.7° with δ = 30°,
+    and took the 0.3 s fusion time constant to come back: 52.3° after the correcting sample)."""
+    stage = Stage()
+    for _ in range(200):  # 2 s at rest with the old δ: the output has settled on what it implies
+        wrong = stage.step(30.0, converged=False)
+    assert wrong > 50.0
+    assert math.isclose(stage.step(0.0, converged=False), 40.0, abs_tol=0.1)
+    # and stays there
+    for _ in range(20):
+        held = stage.step(0.0, converged=False)
+    assert math.isclose(held, 40.0, abs_tol=0.1)
+
+
+def test_an_unknown_axis_keeps_the_fusion_low_pass() -> None:
+    """With the cloud still wide (40°), δ's moves follow an axis that means nothing yet: they are
+    low-passed like the rest of eq. 3.9 (passing them through made the first second of the real hinge
+    worse)."""
+    stage = Stage()
+    for _ in range(200):
+        stage.step(30.0, converged=False, spread_deg=40.0)
+    assert stage.step(0.0, converged=False, spread_deg=40.0) > 50.0
