@@ -14,6 +14,7 @@ import numpy as np
 
 from pipeline.knee import PipelineParams, PipelineParamsError, Result, process
 from pipeline.orientation import DEFAULT_FILTER, FILTER_NAMES
+from pipeline.recording import GyrUnit
 
 EXIT_BAD_INPUT = 2
 OUTPUT_COLUMNS = (
@@ -76,7 +77,7 @@ def write_result_csv(result: Result, path: Path) -> None:
 def cmd_process(args: argparse.Namespace) -> int:
     from pipeline.recording import read_csv
 
-    rec = read_csv(args.input, gyr_unit="deg/s" if args.gyr_deg else "rad/s")
+    rec = read_csv(args.input, gyr_unit=_gyr_unit(args), allow_extra=args.allow_extra_columns)
     progress = _progress_printer()
     chunk = 0 if progress is None else max(1000, len(rec) // 50)
     result = process(rec, _params(args), seed=args.seed, chunk_size=chunk, progress=progress)  # type: ignore[arg-type]
@@ -121,7 +122,15 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 def cmd_validate(args: argparse.Namespace) -> int:
     from pipeline.validation import run_validate
 
-    report = run_validate(args.recording, args.reference, args.report, _params(args), seed=args.seed)
+    report = run_validate(
+        args.recording,
+        args.reference,
+        args.report,
+        _params(args),
+        seed=args.seed,
+        gyr_unit=_gyr_unit(args),
+        allow_extra=args.allow_extra_columns,
+    )
     for line in report.summary_lines():
         print(line)
     return 0
@@ -141,13 +150,26 @@ def _add_pipeline_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-auto-zero", action="store_true", help="do not take the zero pose at the start")
 
 
+def _add_input_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--gyr-deg", action="store_true", help="the gyro columns are in deg/s")
+    p.add_argument(
+        "--allow-extra-columns",
+        action="store_true",
+        help="ignore extra columns after the recognised ones (a device's counter, temperature, ...)",
+    )
+
+
+def _gyr_unit(args: argparse.Namespace) -> GyrUnit:
+    return "deg/s" if args.gyr_deg else "rad/s"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m pipeline", description="KneeTrack knee-angle pipeline")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("process", help="recording CSV -> angle CSV and a summary")
     p.add_argument("input", help="recording CSV (see README for the columns)")
     p.add_argument("--out", help="output CSV: " + ",".join(OUTPUT_COLUMNS))
-    p.add_argument("--gyr-deg", action="store_true", help="the gyro columns are in deg/s")
+    _add_input_options(p)
     _add_pipeline_options(p)
     p.set_defaults(func=cmd_process)
 
@@ -168,6 +190,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("recording", help="recording CSV")
     v.add_argument("--reference", required=True, help="t,q1_w..q1_z,q2_w..q2_z optical orientations")
     v.add_argument("--report", default=None, help="directory for the report plots (PNG)")
+    _add_input_options(v)
     _add_pipeline_options(v)
     v.set_defaults(func=cmd_validate)
     return parser

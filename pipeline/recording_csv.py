@@ -71,8 +71,8 @@ def _parse_header(line: str, *, allow_extra: bool) -> _Layout:
             )
     if extra and not allow_extra:
         raise RecordingError(
-            f"unknown column after the recognised ones (allow_extra=True accepts {len(extra)} extra "
-            "trailing column(s))",
+            f"unknown column after the recognised ones ({len(extra)} extra trailing column(s); they are "
+            "ignored with allow_extra=True, on the command line --allow-extra-columns)",
             row=1,
             column=extra[0],
         )
@@ -94,7 +94,8 @@ def _diagnose_header(names: list[str]) -> None:
         if got is not None and got not in CSV_COLUMNS:
             raise RecordingError(
                 f"unknown column at position {k + 1}, expected {want!r}; extra columns are allowed only "
-                "after the recognised ones (with allow_extra=True)",
+                "after the recognised ones (with allow_extra=True, on the command line "
+                "--allow-extra-columns)",
                 row=1,
                 column=got or None,
             )

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from pipeline.recording import Recording
+from pipeline.recording import GyrUnit, Recording
 from pipeline.validation import _quat
 from pipeline.validation.ground_truth import GroundTruth, ground_truth
 from pipeline.validation.metrics import (
@@ -259,16 +259,19 @@ def run_validate(
     report_dir: str | Path | None,
     params: PipelineParams | None = None,
     seed: int = 0,
+    *,
+    gyr_unit: GyrUnit = "rad/s",
+    allow_extra: bool = False,
 ) -> ValidationReport:
     """Read a recording and its reference, run the pipeline, validate, and (optionally) plot.
 
     This is what ``python -m pipeline validate REC.csv --reference REF.csv --report DIR`` calls; print
-    ``report.summary_lines()``.
+    ``report.summary_lines()``. ``gyr_unit`` and ``allow_extra`` as in ``pipeline.recording.read_csv``.
     """
     from pipeline import PipelineParams, process
     from pipeline.recording import read_csv
 
-    recording = read_csv(rec_path)
+    recording = read_csv(rec_path, gyr_unit=gyr_unit, allow_extra=allow_extra)
     reference = load_reference(ref_path)
     result = process(recording, params if params is not None else PipelineParams(), seed=seed)
     name = Path(rec_path).name.removesuffix(".gz").removesuffix(".csv")

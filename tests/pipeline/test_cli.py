@@ -114,3 +114,27 @@ def test_simulate_then_process_then_validate_round_trip(tmp_path: Path) -> None:
     assert proc.returncode == 0, proc.stderr
     assert "RMSE" in proc.stdout
     assert list(report.glob("*.png"))
+
+
+def test_extra_trailing_columns_are_refused_by_name_and_ignored_with_the_flag(tmp_path: Path) -> None:
+    """A device's counter or temperature after the recognised columns: exit 2 naming the column and
+    the flag; with ``--allow-extra-columns`` the same numbers as without the column (process and
+    validate)."""
+    lines = EXCERPT.read_text().splitlines()[:401]
+    extra = tmp_path / "extra.csv"
+    extra.write_text("\n".join([lines[0] + ",temp_c"] + [line + ",24.5" for line in lines[1:]]) + "\n")
+    plain = tmp_path / "plain.csv"
+    plain.write_text("\n".join(lines) + "\n")
+    proc = run("process", str(extra))
+    assert proc.returncode == 2
+    assert "temp_c" in proc.stderr and "--allow-extra-columns" in proc.stderr
+    out_extra, out_plain = tmp_path / "a.csv", tmp_path / "b.csv"
+    args = ("--particles", "50", "--seed", "1")
+    assert run("process", str(extra), "--allow-extra-columns", "--out", str(out_extra), *args).returncode == 0
+    assert run("process", str(plain), "--out", str(out_plain), *args).returncode == 0
+    assert out_extra.read_text() == out_plain.read_text()
+    ref = ROOT / "tests" / "data" / "dfjimu" / "data_1D_02.gt_quat.first20s.csv"
+    assert run("validate", str(extra), "--reference", str(ref), *args).returncode == 2
+    proc = run("validate", str(extra), "--reference", str(ref), "--allow-extra-columns", *args)
+    assert proc.returncode == 0, proc.stderr
+    assert "RMSE" in proc.stdout
