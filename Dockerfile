@@ -6,7 +6,8 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     PIP_NO_CACHE_DIR=1 \
     KNEE_HOST=0.0.0.0 \
     KNEE_PORT=8000 \
-    KNEE_DATA_DIR=/data
+    KNEE_DATA_DIR=/data \
+    NUMBA_CACHE_DIR=/opt/kneetrack/numba
 
 WORKDIR /srv/kneetrack
 COPY pyproject.toml README.md ./
@@ -15,7 +16,8 @@ COPY app ./app
 COPY alembic ./alembic
 COPY alembic.ini ./
 COPY frontend ./frontend
-RUN pip install . && mkdir -p /data && useradd --system --uid 1000 --home /srv/kneetrack knee \
+# the numba kernels are compiled into the image (else every new container compiles them for ~45 s)
+RUN pip install . && python -m pipeline warmup && chmod -R a+rX /opt/kneetrack && mkdir -p /data && useradd --system --uid 1000 --home /srv/kneetrack knee \
     && chown knee /data && usermod -a -G dialout knee
 USER knee
 VOLUME ["/data"]

@@ -14,7 +14,9 @@ $(STAMP): $(PY) pyproject.toml
 	$(PY) -m pip install --quiet -e ".[dev]"
 	touch $(STAMP)
 
+# the warm-up compiles the pipeline's numba kernels once per version (~45 s), so the demo is live at once
 run: $(STAMP)
+	$(PY) -m pipeline warmup
 	$(PY) -m app
 
 # Browser tests need Debian's chromium; install it when we are root with apt, else they skip (fail under CI=true).

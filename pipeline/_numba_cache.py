@@ -25,13 +25,23 @@ def source_hash() -> str:
     return h.hexdigest()[:12]
 
 
-def configure() -> Path:
-    """Point numba's cache at the folder for this source version (before any kernel is compiled)."""
+def folder() -> Path:
+    """The cache folder for this source version."""
     base = os.environ.get("NUMBA_CACHE_DIR") or os.path.join(
         os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"),
         "kneetrack",
         "numba",
     )
-    folder = Path(base) / source_hash()
-    numba.config.CACHE_DIR = str(folder)  # type: ignore[attr-defined]
-    return folder
+    return Path(base) / source_hash()
+
+
+def configure() -> Path:
+    """Point numba's cache at the folder for this source version (before any kernel is compiled)."""
+    path = folder()
+    numba.config.CACHE_DIR = str(path)  # type: ignore[attr-defined]
+    return path
+
+
+def compiled() -> bool:
+    """Whether this source version's main kernel is in the cache (else the first run compiles it)."""
+    return any(folder().rglob("kernel.run_block-*.nbi"))

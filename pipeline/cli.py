@@ -74,10 +74,24 @@ def write_result_csv(result: Result, path: Path) -> None:
     np.savetxt(path, cols, delimiter=",", header=",".join(OUTPUT_COLUMNS), comments="", fmt=fmt)
 
 
+def _say_if_compiling() -> None:
+    """One stderr line before the first run of this pipeline version compiles its kernels."""
+    from pipeline.warmup import compiled
+
+    if not compiled():
+        print(
+            "compiling the pipeline's kernels (first run of this version, about a minute; cached for "
+            "later runs)",
+            file=sys.stderr,
+            flush=True,
+        )
+
+
 def cmd_process(args: argparse.Namespace) -> int:
     from pipeline.recording import read_csv
 
     rec = read_csv(args.input, gyr_unit=_gyr_unit(args), allow_extra=args.allow_extra_columns)
+    _say_if_compiling()
     progress = _progress_printer()
     chunk = 0 if progress is None else max(1000, len(rec) // 50)
     result = process(rec, _params(args), seed=args.seed, chunk_size=chunk, progress=progress)  # type: ignore[arg-type]
@@ -116,6 +130,17 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if args.truth:
         write_truth_csv(sim.truth, args.truth)
     print(f"simulated {args.exercise}: {len(sim.recording)} rows at {args.rate:g} Hz -> {args.out}")
+    return 0
+
+
+def cmd_warmup(args: argparse.Namespace) -> int:
+    from pipeline.warmup import compiled, warm_up
+
+    if compiled():
+        print("pipeline kernels: already compiled for this version")
+    else:
+        print("compiling the pipeline's kernels once for this version (about a minute)...", flush=True)
+    print(f"pipeline kernels ready ({warm_up():.1f} s)")
     return 0
 
 
@@ -193,6 +218,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_input_options(v)
     _add_pipeline_options(v)
     v.set_defaults(func=cmd_validate)
+
+    w = sub.add_parser("warmup", help="compile the numba kernels now (else the first run does)")
+    w.set_defaults(func=cmd_warmup)
     return parser
 
 

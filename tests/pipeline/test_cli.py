@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -138,3 +139,25 @@ def test_extra_trailing_columns_are_refused_by_name_and_ignored_with_the_flag(tm
     proc = run("validate", str(extra), "--reference", str(ref), "--allow-extra-columns", *args)
     assert proc.returncode == 0, proc.stderr
     assert "RMSE" in proc.stdout
+
+
+def test_warmup_compiles_the_kernels_into_the_cache_folder(tmp_path: Path) -> None:
+    """``make run`` warms the cache so the demo is live at once: an empty cache folder is not
+    ``compiled()``; after ``python -m pipeline warmup`` into it, it is, and the CLI no longer warns."""
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
+    probe = [sys.executable, "-c", "from pipeline.warmup import compiled; print(compiled())"]
+    before = subprocess.run(probe, cwd=ROOT, capture_output=True, text=True, env=env, timeout=60)
+    assert before.stdout.strip() == "False", before.stderr
+    warm = subprocess.run(
+        [sys.executable, "-m", "pipeline", "warmup"], cwd=ROOT, capture_output=True, text=True, env=env,
+        timeout=600,
+    )  # fmt: skip
+    assert warm.returncode == 0, warm.stderr
+    assert "compiling" in warm.stdout and "ready" in warm.stdout
+    after = subprocess.run(probe, cwd=ROOT, capture_output=True, text=True, env=env, timeout=60)
+    assert after.stdout.strip() == "True"
+    proc = subprocess.run(
+        [sys.executable, "-m", "pipeline", "process", str(EXCERPT), "--particles", "50"],
+        cwd=ROOT, capture_output=True, text=True, env=env, timeout=300,
+    )  # fmt: skip
+    assert proc.returncode == 0 and "compiling" not in proc.stderr
