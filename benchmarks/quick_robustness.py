@@ -7,7 +7,8 @@ automatic zero pose (no offset removed). Rows with ``drop`` lose that share of t
 (true times kept: dropped packets); ``stamp_jitter`` moves each timestamp by up to ± that share of
 the period while the samples stay regular (host-side stamps); ``live`` feeds the samples one by one
 to a pipeline left at the nominal 100 Hz (a serial bridge that does not say its rate); ``clock``
-adds that many seconds to every timestamp (a file stamped with the Unix time).
+adds that many seconds to every timestamp (a file stamped with the Unix time). ``heel_strike_g`` only
+acts in walking (the other exercises have no foot contacts: their row repeats the soft-tissue one).
 """
 
 import dataclasses
@@ -70,6 +71,7 @@ cases: list[dict[str, Any]] = [
     dict(clock=1.7e9),
     dict(stand_still_s=0.0),
     dict(stand_still_s=0.0, magnetometer=False),
+    dict(heel_strike_g=4.0, soft_tissue=True, off_axis_deg=3.0, magnetometer=False),
 ]
 ex: Any = sys.argv[1] if len(sys.argv) > 1 else "walking"
 for c in cases:

@@ -13,7 +13,7 @@ Each builder returns a :class:`Motion` starting at rest, standing straight with 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -54,12 +54,14 @@ class Motion:
 
     Attributes:
         end_heading: heading (rad) of the final standing pose; end_anchor: (3,) its ankle position.
+        foot_contacts: (K,) local times (s) of this leg's heel strikes (walking; empty otherwise).
     """
 
     duration_s: float
     poses: Callable[[FloatArray], SegmentPoses]
     end_heading: float
     end_anchor: FloatArray
+    foot_contacts: FloatArray = field(default_factory=lambda: np.empty(0))
 
 
 @dataclass(frozen=True, slots=True)
@@ -170,7 +172,10 @@ def walking(
 
     end = np.array([duration_s])
     end_anchor = np.array([*path(end)[0], anchor[2]])
-    return Motion(duration_s, poses, float(psi_path(end)[0]), end_anchor)
+    # heel strike at each stride's phase 0 (knee ~4°), while the gait is fully under way
+    contacts = t0 + np.arange(0.0, stride_hz * duration_s + 1.0) / stride_hz
+    contacts = contacts[(contacts < duration_s) & (act(contacts) > 0.99)]
+    return Motion(duration_s, poses, float(psi_path(end)[0]), end_anchor, contacts)
 
 
 def squats(

@@ -40,6 +40,10 @@ class SimParams:
         soft_tissue: wobble of each sensor on its bone: 1-3° and 2-6 mm at 0.5-3 Hz plus 0.2-0.4° and
             0.3 mm of 5-15 Hz skin vibration.
         off_axis_deg: ab/adduction and internal/external rotation (deg at 90° flexion) coupled to flexion.
+        heel_strike_g: walking only: peak acceleration (g, along the segment) of the shock each heel
+            strike sends up the shank sensor, a third of it at the thigh, with a small rotational jolt
+            (0.15°/g at the shank); 0 = none. Tibial shocks in walking are 2-5 g (skin-mounted
+            sensors read the higher end); ~20 ms long (a Gaussian tissue compression, σ = 10 ms).
         slip_at_s: time (s) when sensor 2 is re-mounted with a new random orientation (changes j2).
         irregular_dt: jitter timestamps by up to ±30 % of the nominal step.
         stand_still_s: standing straight and still at the start (s).
@@ -63,6 +67,7 @@ class SimParams:
     mag_heading_offset_deg: float = 0.0
     soft_tissue: bool = False
     off_axis_deg: float = 0.0
+    heel_strike_g: float = 0.0
     slip_at_s: float | None = None
     irregular_dt: bool = False
     stand_still_s: float = 2.0
@@ -94,5 +99,7 @@ class SimParams:
             raise bad("off_axis_deg", "must be within ±20 deg")
         if not abs(self.mag_heading_offset_deg) <= 180:
             raise bad("mag_heading_offset_deg", "must be within ±180 deg")
+        if not 0 <= self.heel_strike_g <= 20:
+            raise bad("heel_strike_g", "must be within [0, 20] g")
         if self.slip_at_s is not None and not self.slip_at_s > 0:
             raise bad("slip_at_s", "must be > 0 or None")

@@ -9,6 +9,10 @@ t, at t ± h (h = ``DIFF_STEP_S``) and at the previous sample time t⁻:
 - accelerometer R(t)ᵀ (p̈ − g), g = (0, 0, −9.81) m/s², p̈ the central second difference (so lever-arm
   centripetal and tangential terms are included);
 - magnetometer R(t)ᵀ m_earth (+ disturbance).
+
+Heel strikes (``SimParams.heel_strike_g``) compress the soft tissue under each sensor for ~20 ms: a
+Gaussian displacement along the segment plus a small rotation about a random axis, part of the true
+motion (so the accelerometer reads the shock through p̈, and the truth orientation includes the jolt).
 """
 
 from __future__ import annotations
@@ -30,6 +34,10 @@ BoolArray = NDArray[np.bool_]
 GRAVITY_M_S2 = 9.81
 #: Step of the central differences (s): truncation error O(h²) ~1e-5 of the signal, rounding ~1e-7 m/s².
 DIFF_STEP_S = 2e-4
+#: Width (s) of a heel strike's tissue compression (Gaussian σ): the shock lasts about 2σ.
+IMPACT_SIGMA_S = 0.010
+#: Rotation (rad) of the shank sensor per g of heel-strike shock; the thigh's shock and jolt are a third.
+IMPACT_ROT_RAD_PER_G = 0.15 * np.pi / 180.0
 #: Duration (s) of a sensor slip (re-mounting), a smooth transition between the two mountings.
 SLIP_DURATION_S = 0.3
 _DEG = np.pi / 180.0
@@ -92,6 +100,8 @@ class World:
     wobble: tuple[tuple[SineSum | _Sum2, ...], ...] | None  # per sensor: 3 rotation (rad) + 3 translation (m)
     m_earth: FloatArray  # (3,) µT
     m_earth2: FloatArray  # (3,) µT, the field sensor 2 sees (turned by SimParams.mag_heading_offset_deg)
+    impact_g: float = 0.0  # heel-strike shock at the shank (g); the thigh gets a third
+    impact_axes: FloatArray | None = None  # (2, 3) unit rotation axis of each sensor's jolt (sensor frame)
 
     def mount2(self, t: FloatArray) -> FloatArray:
         """R_shank_sensor2 at global times t, (M, 3, 3)."""
@@ -158,6 +168,10 @@ def make_world(params: SimParams, rng_mount: np.random.Generator, rng_slip: np.r
             )
         )
     A2_slip = random_rotation(rng_slip) if params.slip_at_s is not None else None
+    impact_axes = None
+    if params.heel_strike_g > 0:  # drawn last: recordings without impacts keep every other draw
+        impact_axes = rng_mount.normal(size=(2, 3))
+        impact_axes /= np.linalg.norm(impact_axes, axis=1, keepdims=True)
     return World(
         body=Body(thigh_m=thigh, shank_m=shank, knee=knee),
         A1=A1,
@@ -171,6 +185,8 @@ def make_world(params: SimParams, rng_mount: np.random.Generator, rng_slip: np.r
         wobble=wobble,
         m_earth=params.field_ut * field_direction(params),
         m_earth2=rot_z(params.mag_heading_offset_deg * _DEG) @ (params.field_ut * field_direction(params)),
+        impact_g=params.heel_strike_g,
+        impact_axes=impact_axes,
     )
 
 
@@ -218,6 +234,21 @@ def sensor_poses(
         R2 = R2 @ exp_so3(rv2)
         off1 = off1 + act * np.stack([s(t_global) for s in w1[3:]], -1)
         off2 = off2 + act * np.stack([s(t_global) for s in w2[3:]], -1)
+    if world.impact_axes is not None and motion.foot_contacts.size:
+        # Σ over heel strikes of a unit Gaussian bump; the compression x(t) = −X·bump has p̈ = +g·impact_g
+        # along the segment (up) at each strike
+        tau = (t_global - t_start)[:, None] - motion.foot_contacts[None, :]
+        bump = np.exp(-0.5 * (tau / IMPACT_SIGMA_S) ** 2).sum(axis=1)
+        depth = world.impact_g * GRAVITY_M_S2 * IMPACT_SIGMA_S**2
+        turn = world.impact_g * IMPACT_ROT_RAD_PER_G
+        for k, share in ((0, 1.0 / 3.0), (1, 1.0)):
+            push = np.zeros((t_global.shape[0], 3))
+            push[:, 2] = -share * depth * bump
+            jolt = exp_so3((share * turn * bump)[:, None] * world.impact_axes[k])
+            if k == 0:
+                off1, R1 = off1 + push, R1 @ jolt
+            else:
+                off2, R2 = off2 + push, R2 @ jolt
     p1 = seg.p_knee + np.einsum("mij,mj->mi", seg.R_thigh, off1)
     p2 = seg.p_knee + np.einsum("mij,mj->mi", seg.R_shank, off2)
     return R1, R2, p1, p2, seg, A2

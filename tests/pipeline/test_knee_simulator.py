@@ -38,6 +38,9 @@ def _rmse(err: np.ndarray, *, remove_offset: bool = False) -> float:
         (dict(exercise="squats"), 1.0),
         (dict(exercise="knee_extension", magnetometer=False), 2.5),
         (dict(exercise="walking", soft_tissue=True, off_axis_deg=4.0), 3.0),
+        # heel strikes of a human walk: 4 g tibial shocks (measured: no change from the same walk
+        # without them, BENCHMARKS.md session 13)
+        (dict(exercise="walking", magnetometer=False, soft_tissue=True, heel_strike_g=4.0), 3.0),
     ],
 )
 def test_angle_after_convergence(kw: dict[str, object], tol_deg: float) -> None:

@@ -285,6 +285,29 @@ def test_slip_changes_j2_and_nothing_else() -> None:
     assert angle_between_deg(e1, e2).max() < 6.0
 
 
+def test_heel_strikes_shock_the_accelerometers_and_nothing_else() -> None:
+    """Walking with 4 g heel strikes: the shank accelerometer reads the shock (≈ 4 g more than the same
+    walk without, about once per stride, the thigh about a third of it), the knee angle and sensor-1
+    axis are untouched, and the draws of every other part of the simulation are unchanged."""
+    base = sim(5, exercise="walking", duration_s=20.0)
+    shock = sim(5, exercise="walking", duration_s=20.0, heel_strike_g=4.0)
+    np.testing.assert_array_equal(base.truth.angle_deg, shock.truth.angle_deg)
+    np.testing.assert_array_equal(base.truth.j1, shock.truth.j1)
+    extra2 = np.linalg.norm(shock.recording.acc2 - base.recording.acc2, axis=1) / 9.81
+    extra1 = np.linalg.norm(shock.recording.acc1 - base.recording.acc1, axis=1) / 9.81
+    assert 3.0 < extra2.max() < 4.5
+    assert 0.25 < extra1.max() / extra2.max() < 0.45
+    # one shock per stride (0.9-1.05 Hz) over the ~15 s of full gait: sample-rows above 2 g, grouped
+    hits = np.flatnonzero(extra2 > 2.0)
+    strikes = 1 + int(np.sum(np.diff(shock.truth.t[hits]) > 0.3))
+    assert 12 <= strikes <= 17
+    # a jolt of the sensors, not of the knee: the orientation moves by a fraction of a degree
+    assert quat_angle_deg(base.truth.q2, shock.truth.q2).max() < 1.0
+    # no shock at rest
+    rest = shock.truth.t < 2.0
+    np.testing.assert_array_equal(base.recording.acc2[rest], shock.recording.acc2[rest])
+
+
 def test_determinism_for_a_seed() -> None:
     params = SimParams(
         exercise="walking", duration_s=20.0, soft_tissue=True, mag_disturbance=True, irregular_dt=True
@@ -402,6 +425,7 @@ def test_motion_from_the_first_sample(exercise: str) -> None:
         ("acc_noise", -1.0),
         ("slip_at_s", -2.0),
         ("mag_heading_offset_deg", 200.0),
+        ("heel_strike_g", -1.0),
     ],
 )
 def test_params_errors_name_the_field(field: str, value: object) -> None:
