@@ -123,6 +123,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             soft_tissue=args.soft_tissue,
             off_axis_deg=args.off_axis,
             slip_at_s=args.slip_at,
+            heel_strike_g=args.heel_strike,
         ),
         np.random.default_rng(args.seed),
     )
@@ -208,6 +209,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--soft-tissue", action="store_true", help="add soft-tissue wobble")
     s.add_argument("--off-axis", type=float, default=0.0, help="deg of non-hinge knee rotation")
     s.add_argument("--slip-at", type=float, default=None, help="s: re-mount sensor 2 at this time")
+    s.add_argument("--heel-strike", type=float, default=0.0, help="g: heel-strike shock (walking)")
     s.add_argument("--seed", type=int, default=0)
     s.set_defaults(func=cmd_simulate)
 
