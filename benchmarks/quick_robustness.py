@@ -4,10 +4,12 @@
 
 Seeds 0-2; RMSE over the whole recording after removing the mean offset, and for t >= 10 s with the
 automatic zero pose (no offset removed). Rows with ``drop`` lose that share of their rows at random
-(true times kept: dropped packets); ``stamp_jitter`` moves each timestamp by up to ± that share of
+(true times kept: dropped packets; with ``burst``, whole packets); ``stamp_jitter`` moves each timestamp by up to ± that share of
 the period while the samples stay regular (host-side stamps); ``live`` feeds the samples one by one
 to a pipeline left at the nominal 100 Hz (a serial bridge that does not say its rate); ``clock``
-adds that many seconds to every timestamp (a file stamped with the Unix time). ``heel_strike_g`` only
+adds that many seconds to every timestamp (a file stamped with the Unix time); ``burst`` stamps the
+samples as a host receiving them in packets of that many would (all of a packet within a millisecond,
+at the time its last sample was taken). ``heel_strike_g`` only
 acts in walking (the other exercises have no foot contacts: their row repeats the soft-tissue one).
 """
 
@@ -23,21 +25,29 @@ from pipeline import KneePipeline, PipelineParams, process
 from pipeline.recording import Recording
 from pipeline.simulate import SimParams, simulate
 
-TRANSFORMS = ("drop", "stamp_jitter", "live", "clock")
+TRANSFORMS = ("drop", "stamp_jitter", "live", "clock", "burst")
 
 
 def perturbed(rec: Recording, c: dict[str, Any], seed: int) -> tuple[Recording, np.ndarray]:
     """The recording as the pipeline gets it, and which of the simulated rows it keeps."""
     rng = np.random.default_rng(1000 + seed)
     keep = np.ones(len(rec), dtype=bool)
+    b = int(c.get("burst", 1))
+    packet = np.arange(len(rec)) // b
     if "drop" in c:
-        keep = rng.random(len(rec)) >= c["drop"]
+        # samples are lost one by one, or with ``burst`` whole packets at a time
+        keep = (rng.random(int(packet[-1]) + 1) >= c["drop"])[packet]
         keep[0] = True
     out = rec.rows(keep)
     if "stamp_jitter" in c:
         period = float(np.median(np.diff(out.t)))
         t = out.t + rng.uniform(-c["stamp_jitter"], c["stamp_jitter"], len(out)) * period
         out = dataclasses.replace(out, t=t)
+    if "burst" in c:
+        # host arrival stamps: the ``burst`` samples of a packet arrive together, stamped 0.1 ms
+        # apart, when its last sample was taken (a BLE or USB link that packs samples into packets)
+        ends = np.minimum(packet * b + b - 1, len(rec) - 1)[keep]
+        out = dataclasses.replace(out, t=rec.t[ends] + (np.arange(len(rec)) % b)[keep] * 1e-4)
     if "clock" in c:
         out = dataclasses.replace(out, t=out.t + c["clock"])
     return out, keep
@@ -72,6 +82,10 @@ cases: list[dict[str, Any]] = [
     dict(stand_still_s=0.0),
     dict(stand_still_s=0.0, magnetometer=False),
     dict(heel_strike_g=4.0, soft_tissue=True, off_axis_deg=3.0, magnetometer=False),
+    dict(burst=4),
+    dict(burst=8, magnetometer=False),
+    dict(burst=4, drop=0.05, magnetometer=False),
+    dict(burst=2, rate_hz=40.0, live=True),
 ]
 ex: Any = sys.argv[1] if len(sys.argv) > 1 else "walking"
 for c in cases:

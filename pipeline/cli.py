@@ -39,6 +39,7 @@ def _params(args: argparse.Namespace) -> PipelineParams:
         model=args.model,
         zero_pose_window_s=args.zero_pose_window,
         auto_zero_pose=not args.no_auto_zero,
+        timestamps=args.timestamps,
     )
 
 
@@ -174,6 +175,12 @@ def _add_pipeline_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="random seed of the particle filter")
     p.add_argument("--zero-pose-window", type=float, default=1.0, help="still seconds for the auto zero pose")
     p.add_argument("--no-auto-zero", action="store_true", help="do not take the zero pose at the start")
+    p.add_argument(
+        "--timestamps",
+        choices=("auto", "sample", "arrival"),
+        default="auto",
+        help="t is each sample's time, or a host's arrival time of packets of samples (auto: detected)",
+    )
 
 
 def _add_input_options(p: argparse.ArgumentParser) -> None:

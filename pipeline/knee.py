@@ -64,6 +64,7 @@ from pipeline.orientation import (
 )
 from pipeline.recording import Recording, Sample
 from pipeline.rom import RomParams, new_rom_state
+from pipeline.timebase import ArrivalClock, is_bursty, nominal_period
 
 FloatArray = NDArray[np.float64]
 
@@ -102,6 +103,11 @@ class PipelineParams:
         rate_hz: nominal sample rate (Hz) for the orientation filters; None: the recording's median
             rate in ``process``, and online 100 Hz until the first RATE_LEARN_N intervals have
             been measured (the filters restart once at the measured rate if it differs).
+        timestamps: "sample" (the stamps are the sample times: integrated as they are), "arrival"
+            (host arrival stamps of bursts of samples: sample times rebuilt at the rate,
+            ``pipeline.timebase``) or "auto" (default: "arrival" where the stamps look like bursts,
+            judged on the whole recording in ``process`` and online on the first RATE_LEARN_N
+            intervals when ``rate_hz`` is not given).
         n_particles: particles of the axis filter.
         model: "hybrid" (default: Seel's orientation-free constraint plus the thesis's with each
             particle's own hinge heading; chosen on the real hinge mounted at random, where it
@@ -114,6 +120,7 @@ class PipelineParams:
     orientation: str = DEFAULT_FILTER
     orientation_params: AquaParams | VqfParams | None = None
     rate_hz: float | None = None
+    timestamps: str = "auto"
     n_particles: int = 300
     model: str = "hybrid"
     zero_pose_window_s: float = 1.0
@@ -135,6 +142,10 @@ class PipelineParams:
             )
         if self.rate_hz is not None and not (self.rate_hz > 0 and math.isfinite(self.rate_hz)):
             raise PipelineParamsError(f"rate_hz must be a positive number, got {self.rate_hz!r}")
+        if self.timestamps not in ("auto", "sample", "arrival"):
+            raise PipelineParamsError(
+                f"timestamps must be 'auto', 'sample' or 'arrival', got {self.timestamps!r}"
+            )
         if self.zero_pose_window_s <= 0:
             raise PipelineParamsError(f"zero_pose_window_s must be > 0, got {self.zero_pose_window_s}")
         self.axis_params()  # validates n_particles and model
@@ -286,12 +297,17 @@ class KneePipeline:
         self._filters = self._make_filters()
         # intervals seen while the rate is still to be measured (None: known)
         self._rate_steps: list[float] | None = [] if self.params.rate_hz is None else None
+        # arrival stamps: the clock that rebuilds sample times (None: the stamps are the times)
+        self._clock: ArrivalClock | None = None
+        if self.params.timestamps == "arrival" and self.params.rate_hz is not None:
+            self._clock = ArrivalClock(1.0 / self.params.rate_hz)
         self._ax = AxisState(axis.n_particles, axis.refine_window)
         ax = self._ax
         initialise(ax.p1, ax.p2, ax.logw, ax.w, ax.est, ax.sc, ax.stat, ax.rel, ax.hd, self._rng)
         self._kst, self._zq, self._ev = new_angle_state()
         self._rst = new_rom_state()
-        self._prev_t: float | None = None
+        self._prev_t: float | None = None  # the previous sample's integration time (s)
+        self._prev_stamp: float | None = None  # ... and its stamp
         self._n = 0
         self._t0 = math.nan
         self._t_last = math.nan
@@ -302,17 +318,19 @@ class KneePipeline:
     # --- the online API ---------------------------------------------------------------------------
     def update(self, sample: Sample) -> Frame:
         """Process one sample pair; returns its Frame."""
-        dt = 1.0 / self.rate_hz if self._prev_t is None else sample.t - self._prev_t
-        if not dt > 0:
-            raise ValueError(f"time must increase: t={sample.t!r} after {self._prev_t!r}")
-        if self._rate_steps is not None and self._prev_t is not None:
-            self._learn_rate((dt,))
+        if self._prev_stamp is not None and not sample.t > self._prev_stamp:
+            raise ValueError(f"time must increase: t={sample.t!r} after {self._prev_stamp!r}")
+        if self._rate_steps is not None and self._prev_stamp is not None:
+            self._learn_rate((sample.t - self._prev_stamp,))
+        t = float(self._clock.times(np.array([sample.t]))[0]) if self._clock is not None else sample.t
+        dt = 1.0 / self.rate_hz if self._prev_t is None else t - self._prev_t
         dt_o = min(dt, MAX_GAP_S)
         if dt > MAX_GAP_S:
             self._restart_orientation()
         q1 = self._filters[0].update(sample.gyr1, sample.acc1, sample.mag1, dt_o)
         q2 = self._filters[1].update(sample.gyr2, sample.acc2, sample.mag2, dt_o)
         out = self._run(
+            np.array([t]),
             np.array([sample.t]),
             (np.asarray(sample.gyr1, dtype=np.float64) - self._filters[0].bias).reshape(1, 3),
             np.asarray(sample.acc1, dtype=np.float64).reshape(1, 3),
@@ -322,7 +340,8 @@ class KneePipeline:
             q2.reshape(1, 4),
             np.array([1.0 if sample.mag1 is not None and sample.mag2 is not None else 0.0]),
         )
-        self._prev_t = sample.t
+        self._prev_t = t
+        self._prev_stamp = sample.t
         self._last_q = (np.array(q1, dtype=np.float64), np.array(q2, dtype=np.float64))
         return self._frame(out[0], q1, q2)
 
@@ -394,7 +413,12 @@ class KneePipeline:
         if len(steps) < RATE_LEARN_N:
             return
         self._rate_steps = None
-        rate = 1.0 / float(np.median(steps))
+        period = nominal_period(steps)
+        rate = 1.0 / period
+        if self.params.timestamps == "arrival" or (self.params.timestamps == "auto" and is_bursty(steps)):
+            # from here on. The samples so far were integrated over their stamps: online, walking
+            # stamped in packets of 4 read 0.7-1.7° (t ≥ 10 s), in batch (``process``) 0.2-0.4°
+            self._clock = ArrivalClock(period)
         if abs(rate / self.rate_hz - 1.0) > RATE_TOLERANCE:
             self.rate_hz = rate
             self._filters = self._make_filters()
@@ -406,9 +430,10 @@ class KneePipeline:
         note_gap(self._kst)
 
     def _run(
-        self, t: FloatArray, g1: FloatArray, a1: FloatArray, g2: FloatArray, a2: FloatArray,
-        q1: FloatArray, q2: FloatArray, mag: FloatArray,
+        self, t: FloatArray, stamps: FloatArray, g1: FloatArray, a1: FloatArray, g2: FloatArray,
+        a2: FloatArray, q1: FloatArray, q2: FloatArray, mag: FloatArray,
     ) -> FloatArray:  # fmt: skip
+        """The compiled stages 2-4 over integration times t (N,) s; ``stamps`` (N,) s are reported."""
         ax = self._ax
         out = np.empty((t.shape[0], N_OUT))
         run_block(
@@ -420,9 +445,9 @@ class KneePipeline:
             np.ascontiguousarray(q2), np.ascontiguousarray(mag, dtype=np.float64), self._rng, out,
         )  # fmt: skip
         if self._n == 0:
-            self._t0 = float(t[0])
+            self._t0 = float(stamps[0])
         self._n += t.shape[0]
-        self._t_last = float(t[-1])
+        self._t_last = float(stamps[-1])
         reps = out[:, O_REP_ROM]
         self._rep_roms.extend(float(r) for r in reps[np.isfinite(reps)])
         self._last_out = out[-1].copy()
@@ -453,34 +478,45 @@ class KneePipeline:
         carry their state across calls exactly as per-sample updates do.
         """
         n = len(rec)
-        dt = np.empty(n)
-        dt[0] = 1.0 / self.rate_hz if self._prev_t is None else rec.t[0] - self._prev_t
-        dt[1:] = np.diff(rec.t)
-        if not np.all(dt > 0):
-            row = int(np.argmax(~(dt > 0)))
+        raw = np.empty(n)  # stamp intervals (s); the first one NaN before any sample
+        raw[0] = math.nan if self._prev_stamp is None else rec.t[0] - self._prev_stamp
+        raw[1:] = np.diff(rec.t)
+        first = 0 if self._prev_stamp is not None else 1
+        bad = np.flatnonzero(~(raw[first:] > 0)) + first
+        if bad.size:
+            row = int(bad[0])
             raise ValueError(f"time must increase strictly: row {row} has t={rec.t[row]!r}")
-        if dt[0] > MAX_GAP_S:
-            self._restart_orientation()
-        gaps = np.flatnonzero(dt[1:] > MAX_GAP_S)
-        if gaps.size:  # restart the filters at each gap: process the pieces one after the other
-            cut = int(gaps[0]) + 1
-            first = self.process_block(rec.slice(0, cut))
-            second = self.process_block(rec.slice(cut, n))
-            return _concat([first, second])
         if self._rate_steps is not None:
             # as online: the intervals after the first sample count, and the filters restart at the
-            # sample where the rate becomes known (this block has no gap: those were split off above)
-            skip = 1 if self._prev_t is None else 0
-            valid = np.flatnonzero(dt[skip:] <= MAX_GAP_S) + skip
+            # sample where the rate becomes known
+            skip = 1 if self._prev_stamp is None else 0
+            valid = np.flatnonzero(raw[skip:] <= MAX_GAP_S) + skip
             need = RATE_LEARN_N - len(self._rate_steps)
             if valid.size >= need:
                 cut = int(valid[need - 1])
                 if cut > 0:
                     head = self.process_block(rec.slice(0, cut))
                     return _concat([head, self.process_block(rec.slice(cut, n))])
-                self._learn_rate(dt[skip : cut + 1])
+                self._learn_rate(raw[skip : cut + 1])
             else:
-                self._learn_rate(dt[skip:])
+                self._learn_rate(raw[skip:])
+        t = self._clock.times(rec.t) if self._clock is not None else rec.t
+        return self._process_times(rec, t)
+
+    def _process_times(self, rec: Recording, t: FloatArray) -> Result:
+        """``process_block`` once the integration times t (N,) s of the rows are known."""
+        n = len(rec)
+        dt = np.empty(n)
+        dt[0] = 1.0 / self.rate_hz if self._prev_t is None else t[0] - self._prev_t
+        dt[1:] = np.diff(t)
+        if dt[0] > MAX_GAP_S:
+            self._restart_orientation()
+        gaps = np.flatnonzero(dt[1:] > MAX_GAP_S)
+        if gaps.size:  # restart the filters at each gap: process the pieces one after the other
+            cut = int(gaps[0]) + 1
+            first = self._process_times(rec.slice(0, cut), t[:cut])
+            second = self._process_times(rec.slice(cut, n), t[cut:])
+            return _concat([first, second])
         dt_o = np.minimum(dt, MAX_GAP_S)
         q1 = self._filters[0].update_batch(rec.gyr1, rec.acc1, rec.mag1, dt_o)
         q2 = self._filters[1].update_batch(rec.gyr2, rec.acc2, rec.mag2, dt_o)
@@ -494,8 +530,9 @@ class KneePipeline:
         # bias estimates (a bias of 0.5-1°/s tilts the axis a gyro sees by about bias / rate)
         g1 = rec.gyr1 - self._filters[0].batch_bias
         g2 = rec.gyr2 - self._filters[1].batch_bias
-        out = self._run(rec.t, g1, rec.acc1, g2, rec.acc2, q1, q2, mag)
-        self._prev_t = float(rec.t[-1])
+        out = self._run(t, rec.t, g1, rec.acc1, g2, rec.acc2, q1, q2, mag)
+        self._prev_t = float(t[-1])
+        self._prev_stamp = float(rec.t[-1])
         self._last_q = (q1[-1].copy(), q2[-1].copy())
         return Result(
             t=rec.t.copy(),
@@ -514,10 +551,18 @@ class KneePipeline:
 def pipeline_for(
     recording: Recording, params: PipelineParams | None = None, *, seed: int = 0
 ) -> KneePipeline:
-    """The online pipeline that ``process`` would use for this recording (rate from the recording)."""
+    """The online pipeline that ``process`` would use for this recording (rate and, for
+    ``timestamps="auto"``, the kind of stamps from the whole recording)."""
     p = params or PipelineParams()
-    if p.rate_hz is None and len(recording) > 1:
-        p = replace(p, rate_hz=recording.rate_hz)
+    if len(recording) > 1:
+        steps = np.diff(recording.t)
+        steps = steps[steps <= MAX_GAP_S]
+        bursty = steps.size > 0 and is_bursty(steps)
+        if p.timestamps == "auto":
+            p = replace(p, timestamps="arrival" if bursty else "sample")
+        if p.rate_hz is None:
+            # the median step (as for regular stamps) unless the stamps come in bursts
+            p = replace(p, rate_hz=1.0 / nominal_period(steps) if bursty else recording.rate_hz)
     return KneePipeline(p, rng=np.random.default_rng(seed))
 
 

@@ -1,0 +1,134 @@
+"""The times the filters integrate over, from a recording's timestamps.
+
+Most recordings are stamped by the sensor, at the sample: the stamps are the sample times, regular or
+not, and the pipeline integrates the intervals between them as they are. Some are stamped by the host
+when a packet arrives (BLE, USB bulk transfers, a buffering serial bridge). Then the samples come in
+bursts: several within a millisecond, then a pause as long as the burst. Those intervals say nothing
+about when each sample was taken. Integrating them lets one sample's rate stand for the whole burst
+and the others for nothing, and costs 2-11° of knee angle in walking and squats
+(``benchmarks/quick_robustness.py``, ``burst`` rows).
+
+:func:`is_bursty` recognises such stamps: at least BURST_SHARE of the intervals shorter than
+BURST_FRACTION of the mean one. Sampling jitter of ±30 % and dropped samples never do that. For them,
+:class:`ArrivalClock` rebuilds the sample times at the sample period T (:func:`nominal_period`),
+causally: ``t̂_k = min(s_k, t̂_{k−1} + T (1 + DRIFT))``. No sample can have been taken after it
+arrived, and none later than one period after the previous one (Olson, "A passive solution to the
+sensor synchronization problem", IROS 2010, with the sample count as the sensor clock). The chain
+meets the stamps at the least-delayed sample of each burst, its last. Two corrections keep it there:
+- a pause between bursts of twice their usual length or more (the median of the last BURST_HISTORY
+  pauses) is a lost packet: the chain moves on by its length at once;
+- a sample dropped inside a burst leaves the chain one period behind: when the last samples of two
+  bursts in a row arrived later than their rebuilt times, it catches up by the smaller of the lags.
+A lag beyond MAX_LAG_S that neither explains is a gap, and the chain restarts at the stamp.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+#: an interval this much shorter than the mean one belongs to a burst ...
+BURST_FRACTION = 0.25
+#: ... and stamps with at least this share of such intervals are arrival times
+BURST_SHARE = 0.25
+#: how much faster than T the rebuilt clock may run to catch up with the stamps after a dropped packet
+DRIFT = 0.01
+#: an interval longer than this share of the period ends a burst
+BOUNDARY_FRACTION = 0.5
+#: intervals between bursts remembered for a burst's length (a pause of two lengths is a lost packet)
+BURST_HISTORY = 16
+#: a rebuilt time this far behind its stamp is a gap in the data (s), not a late packet
+MAX_LAG_S = 0.1
+
+
+def is_bursty(dt: Iterable[float]) -> bool:
+    """Whether these intervals (s, gaps removed) are host arrival stamps of bursts of samples."""
+    d = np.fromiter(dt, dtype=np.float64)
+    if d.size < 8:
+        return False
+    return float(np.mean(d < BURST_FRACTION * d.mean())) >= BURST_SHARE
+
+
+def nominal_period(dt: Iterable[float]) -> float:
+    """The sample period (s) behind these intervals: their median, or for bursts the median over
+    bursts of (time from this burst's first stamp to the next one's) / (samples in this burst), which
+    dropped samples leave alone where the mean would count them as time."""
+    d = np.fromiter(dt, dtype=np.float64)
+    if not is_bursty(d):
+        return float(np.median(d))
+    big = np.flatnonzero(d >= BURST_FRACTION * d.mean())  # the intervals between bursts
+    if big.size < 2:
+        return float(d.mean())
+    elapsed = np.cumsum(d)
+    return float(np.median((elapsed[big[1:]] - elapsed[big[:-1]]) / np.diff(big)))
+
+
+class ArrivalClock:
+    """Sample times rebuilt from arrival stamps at a known period (see the module docstring).
+
+    Args:
+        period_s: T, the sample period (s), e.g. ``nominal_period`` of the first intervals.
+    """
+
+    def __init__(self, period_s: float) -> None:
+        if not (period_s > 0.0 and math.isfinite(period_s)):
+            raise ValueError(f"the sample period must be a positive number of seconds, got {period_s!r}")
+        self.period_s = period_s
+        self._last = math.nan  # t̂ of the previous sample
+        self._stamp = math.nan  # ... and its stamp
+        # how late the last samples of the last two bursts arrived after their rebuilt times (s)
+        self._lags = np.full(2, math.inf)
+        self._pos = 0
+        # the last BURST_HISTORY intervals between bursts (s): their median is a burst's length
+        self._spans = np.full(BURST_HISTORY, math.nan)
+        self._spos = 0
+
+    def times(self, stamps: FloatArray) -> FloatArray:
+        """Rebuilt times (N,) s for the next stamps (N,) s, strictly increasing; state carries over."""
+        out = np.empty(stamps.shape[0])
+        step = self.period_s * (1.0 + DRIFT)
+        last, prev = self._last, self._stamp
+        for k in range(stamps.shape[0]):
+            s = float(stamps[k])
+            if last == last and s - prev > BOUNDARY_FRACTION * self.period_s:
+                last = self._burst_begins(s - prev, prev, last)
+            if last != last or s - last - step > MAX_LAG_S:
+                # the first sample, or after a gap the bursts do not explain: the stamp is all there is
+                last = s
+                self._lags[:] = math.inf
+            else:
+                last = min(s, last + step)  # > last: the stamps increase, last ≤ its own stamp
+            prev = s
+            out[k] = last
+        self._last, self._stamp = last, prev
+        return out
+
+    def _burst_begins(self, span: float, prev: float, last: float) -> float:
+        """A burst begins ``span`` s after the previous stamp ``prev``, whose rebuilt time was
+        ``last``; returns the rebuilt time to continue the chain from."""
+        # a pause of two or more bursts' length is a lost packet: its samples' time goes before this one
+        seen = self._spans[np.isfinite(self._spans)]
+        if seen.size >= BURST_HISTORY // 2:
+            burst = float(np.median(seen))
+            lost = round(span / burst) - 1 if span > 1.5 * burst else 0
+            last += lost * burst
+        else:
+            lost = 0
+        self._spans[self._spos] = span / (lost + 1)
+        self._spos = (self._spos + 1) % BURST_HISTORY
+        # the previous sample ended its burst: note how late it arrived. When the ends of the last two
+        # bursts both arrived late, the chain is behind (a dropped sample): catch up by the smaller
+        # lag (this sample's interval takes the missing time)
+        lags = self._lags
+        lags[self._pos] = max(prev - last, 0.0)
+        self._pos = (self._pos + 1) % lags.shape[0]
+        behind = float(lags.min())
+        if 0.0 < behind < math.inf:
+            last += behind
+            lags -= behind
+        return last
