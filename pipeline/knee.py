@@ -64,7 +64,7 @@ from pipeline.orientation import (
 )
 from pipeline.recording import Recording, Sample
 from pipeline.rom import RomParams, new_rom_state
-from pipeline.timebase import ArrivalClock, is_bursty, nominal_period
+from pipeline.timebase import ArrivalClock, bridge_lost_samples, is_bursty, nominal_period
 
 FloatArray = NDArray[np.float64]
 
@@ -78,9 +78,12 @@ EVENT_NAMES: dict[int, str] = {
 }
 
 DEFAULT_RATE_HZ = 100.0
-#: A gap in the data longer than this is lost data, not motion at the last rate: the orientation
-#: filters integrate at most this much of it (the axis and angle stages cap their own steps).
-MAX_GAP_S = 0.1
+#: Up to this long, an interval that lost samples (a radio's lost packets) is integrated with its
+#: rate interpolated (``pipeline.timebase.bridge_lost_samples``); a longer one is a gap: the
+#: orientation filters restart after it (the axis and angle stages cap their own steps). Restarting
+#: at 0.1 s instead cost walking 6D with 5 % of its 4-sample packets lost 8.9° where bridging gives
+#: 3.7° (one seed; BENCHMARKS.md session 13): without a magnetometer a restart loses the heading.
+MAX_GAP_S = 0.3
 #: Without a given ``rate_hz`` the pipeline measures the rate over this many first intervals (online,
 #: a serial bridge that does not say its rate) and, if it is more than RATE_TOLERANCE off the
 #: nominal one, restarts the orientation filters at the measured rate: their time constants (and
@@ -308,6 +311,8 @@ class KneePipeline:
         self._rst = new_rom_state()
         self._prev_t: float | None = None  # the previous sample's integration time (s)
         self._prev_stamp: float | None = None  # ... and its stamp
+        # ... and its gyro rates (rad/s), for an interval that lost samples (``bridge_lost_samples``)
+        self._prev_gyr: tuple[FloatArray | None, FloatArray | None] = (None, None)
         self._n = 0
         self._t0 = math.nan
         self._t_last = math.nan
@@ -327,8 +332,15 @@ class KneePipeline:
         dt_o = min(dt, MAX_GAP_S)
         if dt > MAX_GAP_S:
             self._restart_orientation()
-        q1 = self._filters[0].update(sample.gyr1, sample.acc1, sample.mag1, dt_o)
-        q2 = self._filters[1].update(sample.gyr2, sample.acc2, sample.mag2, dt_o)
+        gyr = (np.asarray(sample.gyr1, dtype=np.float64), np.asarray(sample.gyr2, dtype=np.float64))
+        step = np.array([dt])
+        bridged = [
+            bridge_lost_samples(g.reshape(1, 3), step, p, self._known_period(), MAX_GAP_S)[0]
+            for g, p in zip(gyr, self._prev_gyr, strict=True)
+        ]
+        q1 = self._filters[0].update(bridged[0], sample.acc1, sample.mag1, dt_o)
+        q2 = self._filters[1].update(bridged[1], sample.acc2, sample.mag2, dt_o)
+        self._prev_gyr = gyr
         out = self._run(
             np.array([t]),
             np.array([sample.t]),
@@ -424,6 +436,11 @@ class KneePipeline:
             self._filters = self._make_filters()
             note_gap(self._kst)
 
+    def _known_period(self) -> float:
+        """The sample period (s) once the rate is known; infinite while it is still measured (no
+        interval then counts as one that lost samples)."""
+        return 1.0 / self.rate_hz if self._rate_steps is None else math.inf
+
     def _restart_orientation(self) -> None:
         for f in self._filters:
             f.reset()
@@ -518,8 +535,12 @@ class KneePipeline:
             second = self._process_times(rec.slice(cut, n), t[cut:])
             return _concat([first, second])
         dt_o = np.minimum(dt, MAX_GAP_S)
-        q1 = self._filters[0].update_batch(rec.gyr1, rec.acc1, rec.mag1, dt_o)
-        q2 = self._filters[1].update_batch(rec.gyr2, rec.acc2, rec.mag2, dt_o)
+        period = self._known_period()
+        b1 = bridge_lost_samples(rec.gyr1, dt, self._prev_gyr[0], period, MAX_GAP_S)
+        b2 = bridge_lost_samples(rec.gyr2, dt, self._prev_gyr[1], period, MAX_GAP_S)
+        q1 = self._filters[0].update_batch(b1, rec.acc1, rec.mag1, dt_o)
+        q2 = self._filters[1].update_batch(b2, rec.acc2, rec.mag2, dt_o)
+        self._prev_gyr = (rec.gyr1[-1].copy(), rec.gyr2[-1].copy())
         if rec.mag1 is not None and rec.mag2 is not None:
             mag = (np.all(np.isfinite(rec.mag1), axis=1) & np.all(np.isfinite(rec.mag2), axis=1)).astype(
                 float

@@ -20,6 +20,9 @@ meets the stamps at the least-delayed sample of each burst, its last. Two correc
 - a sample dropped inside a burst leaves the chain one period behind: when the last samples of two
   bursts in a row arrived later than their rebuilt times, it catches up by the smaller of the lags.
 A lag beyond MAX_LAG_S that neither explains is a gap, and the chain restarts at the stamp.
+
+:func:`bridge_lost_samples` then fills the intervals that lost samples, stamped either way, with a
+rate interpolated between their neighbours' instead of the next sample's held over the whole interval.
 """
 
 from __future__ import annotations
@@ -42,6 +45,10 @@ DRIFT = 0.01
 BOUNDARY_FRACTION = 0.5
 #: intervals between bursts remembered for a burst's length (a pause of two lengths is a lost packet)
 BURST_HISTORY = 16
+#: an interval longer than this many periods lost samples (``bridge_lost_samples``): one lost sample
+#: makes 2 periods, while sampling jitter of ±30 % of the period makes at most 1.6 (and there each
+#: sample's rate is already its whole interval's mean: interpolating made 40 Hz walking 6D worse)
+LOST_SAMPLE_FACTOR = 1.75
 #: a rebuilt time this far behind its stamp is a gap in the data (s), not a late packet
 MAX_LAG_S = 0.1
 
@@ -132,3 +139,32 @@ class ArrivalClock:
             last += behind
             lags -= behind
         return last
+
+
+def bridge_lost_samples(
+    gyr: FloatArray, dt: FloatArray, prev: FloatArray | None, period_s: float, max_dt_s: float
+) -> FloatArray:
+    """Gyro rates (N, 3) rad/s for the orientation filters over intervals that lost samples.
+
+    A sample's rate is the mean over the interval it closes, so after lost samples (dt (N,) s longer
+    than LOST_SAMPLE_FACTOR periods, up to ``max_dt_s``) it covers only the last period of its
+    interval. The filters integrate one rate over the whole interval; holding this sample's would
+    stand for the lost ones too. Instead the lost part is interpolated between the previous sample's
+    rate (``prev`` (3,) for the first row, None: none) and this one:
+    ``g + (g_prev − g)(dt − T)/(2 dt)``. Other rows are returned unchanged.
+    """
+    out = np.array(gyr, dtype=np.float64)
+    lost = (dt > LOST_SAMPLE_FACTOR * period_s) & (dt <= max_dt_s)
+    if not lost.any():
+        return out
+    before = np.empty_like(out)
+    before[1:] = gyr[:-1]
+    if prev is None:
+        lost[0] = False
+        before[0] = gyr[0]
+    else:
+        before[0] = prev
+    k = np.flatnonzero(lost)
+    share = (dt[k] - period_s) / (2.0 * dt[k])
+    out[k] += (before[k] - out[k]) * share[:, None]
+    return out

@@ -9,7 +9,7 @@ import pytest
 
 from pipeline import KneePipeline, PipelineParams, pipeline_for, process
 from pipeline.simulate import SimParams, simulate
-from pipeline.timebase import ArrivalClock, is_bursty, nominal_period
+from pipeline.timebase import ArrivalClock, bridge_lost_samples, is_bursty, nominal_period
 
 T = 0.01
 
@@ -129,3 +129,31 @@ def test_online_without_a_rate_learns_the_bursts_from_the_first_intervals() -> N
         angle = np.array([pipe.update(rec.sample(k)).angle_deg for k in range(len(rec))])
         rmse[stamps] = float(np.sqrt(np.mean((angle[late] - sim.truth.angle_deg[late]) ** 2)))
     assert rmse["auto"] < 1.3 < 1.8 < rmse["sample"]
+
+
+def test_lost_samples_are_bridged_with_their_neighbours_rate() -> None:
+    gyr = np.array([[1.0, 0.0, 0.0], [3.0, 0.0, 0.0], [5.0, 0.0, -2.0]])
+    dt = np.array([0.01, 0.03, 0.016])  # two samples lost before the second; the third only jittered
+    out = bridge_lost_samples(gyr, dt, np.zeros(3), T, 0.3)
+    # the second covers 0.03 s: 0.02 s interpolated between 1 and 3 rad/s (mean 2), then 0.01 s at 3
+    np.testing.assert_allclose(out[1], [(2.0 * 0.02 + 3.0 * 0.01) / 0.03, 0.0, 0.0])
+    np.testing.assert_array_equal(out[[0, 2]], gyr[[0, 2]])
+    # the first row has no previous rate to interpolate from, and a gap is not bridged
+    np.testing.assert_array_equal(bridge_lost_samples(gyr, np.array([0.03, 0.5, 0.01]), None, T, 0.3), gyr)
+
+
+@pytest.mark.parametrize("seed", [1, 4])
+def test_walking_without_magnetometers_through_lost_packets(seed: int) -> None:
+    """A radio losing 5 % of its 4-sample packets, true stamps: up to 130 ms lost at once. Restarting
+    the orientation filters after 0.1 s lost the heading there (t ≥ 10 s: 27.3° on seed 1, 3.0° on
+    seed 4 at d905e00; bridged, 1.2° and 1.7°)."""
+    params = SimParams(exercise="walking", duration_s=20.0, magnetometer=False)
+    sim = simulate(params, np.random.default_rng(seed))
+    rng = np.random.default_rng(100 + seed)
+    packet = np.arange(len(sim.recording)) // 4
+    keep = (rng.random(packet[-1] + 1) >= 0.05)[packet]
+    keep[:200] = True
+    rec = sim.recording.rows(keep)
+    err = process(rec, seed=seed).angle_deg - sim.truth.angle_deg[keep]
+    late = sim.truth.t[keep] >= 10.0
+    assert float(np.sqrt(np.mean(err[late] ** 2))) < 2.5
