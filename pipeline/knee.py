@@ -572,8 +572,13 @@ class KneePipeline:
 def pipeline_for(
     recording: Recording, params: PipelineParams | None = None, *, seed: int = 0
 ) -> KneePipeline:
-    """The online pipeline that ``process`` would use for this recording (rate and, for
-    ``timestamps="auto"``, the kind of stamps from the whole recording)."""
+    """The online pipeline that ``process`` would use for this recording (``recording_params``)."""
+    return KneePipeline(recording_params(recording, params), rng=np.random.default_rng(seed))
+
+
+def recording_params(recording: Recording, params: PipelineParams | None = None) -> PipelineParams:
+    """``params`` with what the whole recording says filled in: the rate where not given, and for
+    ``timestamps="auto"`` the kind of stamps (an online pipeline decides on its first intervals)."""
     p = params or PipelineParams()
     if len(recording) > 1:
         steps = np.diff(recording.t)
@@ -584,7 +589,7 @@ def pipeline_for(
         if p.rate_hz is None:
             # the median step (as for regular stamps) unless the stamps come in bursts
             p = replace(p, rate_hz=1.0 / nominal_period(steps) if bursty else recording.rate_hz)
-    return KneePipeline(p, rng=np.random.default_rng(seed))
+    return p
 
 
 def process(

@@ -133,7 +133,9 @@ def build_source(spec: dict[str, Any], exercise: str, *, default_seed: int | Non
         params = SimParams(exercise=sim_exercise, rate_hz=float(spec.get("rate_hz", 100.0)))  # type: ignore[arg-type]
         seed = spec.get("seed")
         sim = LiveSimulator(params, rng=np.random.default_rng(seed if seed is not None else default_seed))
-        return IteratorSource(iter(sim), kind="simulator", realtime=True, rate_hz=params.rate_hz)
+        return IteratorSource(
+            iter(sim), kind="simulator", realtime=True, rate_hz=params.rate_hz, timestamps="sample"
+        )
     if kind == "replay":
         from pipeline.recording import read_csv
 
@@ -159,6 +161,8 @@ class LiveSession:
         if params.rate_hz is None and self.source.rate_hz is not None:
             # the orientation filters' time constants are set for the nominal rate: the source's own
             params = dataclasses.replace(params, rate_hz=float(self.source.rate_hz))
+        if params.timestamps == "auto":
+            params = dataclasses.replace(params, timestamps=self.source.timestamps)
         self.params = params_json(params)
         self.pipe = KneePipeline(params, rng=np.random.default_rng(self.seed))
         self.index = 0

@@ -29,6 +29,7 @@ TimedSample = tuple[float, Sample]
 class Source(Protocol):
     kind: str
     rate_hz: float | None  # the nominal sample rate when the source knows it (simulator, recording)
+    timestamps: str  # what its stamps are: "sample", "arrival" or "auto" (PipelineParams.timestamps)
 
     @property
     def finished(self) -> bool: ...
@@ -55,9 +56,11 @@ class IteratorSource:
         kind: str = "simulator",
         realtime: bool = True,
         rate_hz: float | None = None,
+        timestamps: str = "auto",
     ) -> None:
         self.kind = kind
         self.rate_hz = rate_hz
+        self.timestamps = timestamps
         self._it = samples
         self._realtime = realtime
         self._next: Sample | None = None
@@ -110,12 +113,18 @@ class ReplaySource(IteratorSource):
     """A whole recording, in real time or as fast as the worker polls it (with progress counters)."""
 
     def __init__(self, recording: Recording, *, realtime: bool) -> None:
+        from pipeline.knee import recording_params
+
         self._n = len(recording)
+        # what ``process`` would take from the whole file: the rate, and whether the stamps are a
+        # host's arrival times of packets (then the pipeline rebuilds the sample times)
+        known = recording_params(recording)
         super().__init__(
             (recording.sample(k) for k in range(self._n)),
             kind="replay",
             realtime=realtime,
-            rate_hz=recording.rate_hz if self._n > 1 else None,
+            rate_hz=known.rate_hz if self._n > 1 else None,
+            timestamps=known.timestamps,
         )
 
     def counters(self) -> dict[str, Any]:
@@ -138,6 +147,9 @@ class SerialSource:
     def __init__(self, url: str, *, baudrate: int = 115200, max_buffer: int = 10_000) -> None:
         self.kind = "serial"
         self.rate_hz: float | None = None  # whatever the bridge sends; the pipeline integrates each dt
+        # the bridge's t column: the pipeline tells sample stamps from a host's packet arrival times
+        # on the first intervals, as it measures the rate
+        self.timestamps = "auto"
         self.url = url
         self.baudrate = baudrate
         self._parser = LineParser()

@@ -1,9 +1,13 @@
-"""A live session's pipeline takes the nominal rate of its source when the source knows it."""
+"""A live session's pipeline takes the nominal rate of its source when the source knows it, and what
+its stamps are."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from app.services.host import LiveSession, build_source
 from pipeline.recording import write_csv
@@ -31,5 +35,29 @@ def test_a_serial_bridge_does_not_say_its_rate() -> None:
     source = build_source({"kind": "serial", "url": "loop://"}, "squats")
     try:
         assert source.rate_hz is None
+    finally:
+        source.close()
+
+
+def test_an_upload_stamped_by_a_host_in_packets_is_processed_as_the_cli_would(tmp_path: Path) -> None:
+    """Packets of 4 samples stamped on arrival: the session takes the rate and the kind of stamps from
+    the whole file, as ``process`` does (it took 10 kHz from the median interval and integrated the
+    stamps' intervals before)."""
+    rec = small_recording(4.0)
+    k = np.arange(len(rec))
+    t = rec.t[np.minimum((k // 4) * 4 + 3, len(rec) - 1)] + (k % 4) * 1e-4
+    path = tmp_path / "bursts.csv"
+    write_csv(dataclasses.replace(rec, t=t), path)
+    live = _live({"kind": "replay", "path": str(path)})
+    assert live.pipe.params.timestamps == "arrival"
+    assert abs(live.pipe.rate_hz - 100.0) < 0.5
+    plain = tmp_path / "plain.csv"
+    write_csv(rec, plain)
+    assert _live({"kind": "replay", "path": str(plain)}).pipe.params.timestamps == "sample"
+    assert _live({"kind": "simulator"}).pipe.params.timestamps == "sample"
+    # a serial bridge's stamps are judged on its first intervals, as its rate is
+    source = build_source({"kind": "serial", "url": "loop://"}, "squats")
+    try:
+        assert source.timestamps == "auto"
     finally:
         source.close()
