@@ -332,7 +332,7 @@ class KneePipeline:
         dt_o = min(dt, MAX_GAP_S)
         if dt > MAX_GAP_S:
             self._restart_orientation()
-        gyr = (np.asarray(sample.gyr1, dtype=np.float64), np.asarray(sample.gyr2, dtype=np.float64))
+        gyr = (np.array(sample.gyr1, dtype=np.float64), np.array(sample.gyr2, dtype=np.float64))
         step = np.array([dt])
         bridged = [
             bridge_lost_samples(g.reshape(1, 3), step, p, self._known_period(), MAX_GAP_S)[0]
@@ -344,9 +344,9 @@ class KneePipeline:
         out = self._run(
             np.array([t]),
             np.array([sample.t]),
-            (np.asarray(sample.gyr1, dtype=np.float64) - self._filters[0].bias).reshape(1, 3),
+            (gyr[0] - self._filters[0].bias).reshape(1, 3),
             np.asarray(sample.acc1, dtype=np.float64).reshape(1, 3),
-            (np.asarray(sample.gyr2, dtype=np.float64) - self._filters[1].bias).reshape(1, 3),
+            (gyr[1] - self._filters[1].bias).reshape(1, 3),
             np.asarray(sample.acc2, dtype=np.float64).reshape(1, 3),
             q1.reshape(1, 4),
             q2.reshape(1, 4),

@@ -239,16 +239,13 @@ def sensor_poses(
         # along the segment (up) at each strike
         tau = (t_global - t_start)[:, None] - motion.foot_contacts[None, :]
         bump = np.exp(-0.5 * (tau / IMPACT_SIGMA_S) ** 2).sum(axis=1)
-        depth = world.impact_g * GRAVITY_M_S2 * IMPACT_SIGMA_S**2
-        turn = world.impact_g * IMPACT_ROT_RAD_PER_G
-        for k, share in ((0, 1.0 / 3.0), (1, 1.0)):
-            push = np.zeros((t_global.shape[0], 3))
-            push[:, 2] = -share * depth * bump
-            jolt = exp_so3((share * turn * bump)[:, None] * world.impact_axes[k])
-            if k == 0:
-                off1, R1 = off1 + push, R1 @ jolt
-            else:
-                off2, R2 = off2 + push, R2 @ jolt
+        push = np.zeros((t_global.shape[0], 3))  # at the shank; the thigh gets a third
+        push[:, 2] = -world.impact_g * GRAVITY_M_S2 * IMPACT_SIGMA_S**2 * bump
+        turn = world.impact_g * IMPACT_ROT_RAD_PER_G * bump[:, None]
+        off1 = off1 + push / 3.0
+        off2 = off2 + push
+        R1 = R1 @ exp_so3(turn / 3.0 * world.impact_axes[0])
+        R2 = R2 @ exp_so3(turn * world.impact_axes[1])
     p1 = seg.p_knee + np.einsum("mij,mj->mi", seg.R_thigh, off1)
     p2 = seg.p_knee + np.einsum("mij,mj->mi", seg.R_shank, off2)
     return R1, R2, p1, p2, seg, A2
