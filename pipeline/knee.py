@@ -64,7 +64,13 @@ from pipeline.orientation import (
 )
 from pipeline.recording import Recording, Sample
 from pipeline.rom import RomParams, new_rom_state
-from pipeline.timebase import ArrivalClock, bridge_lost_samples, is_bursty, nominal_period
+from pipeline.timebase import (
+    LOST_SAMPLE_FACTOR,
+    ArrivalClock,
+    bridge_lost_samples,
+    is_bursty,
+    nominal_period,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -333,11 +339,13 @@ class KneePipeline:
         if dt > MAX_GAP_S:
             self._restart_orientation()
         gyr = (np.array(sample.gyr1, dtype=np.float64), np.array(sample.gyr2, dtype=np.float64))
-        step = np.array([dt])
-        bridged = [
-            bridge_lost_samples(g.reshape(1, 3), step, p, self._known_period(), MAX_GAP_S)[0]
-            for g, p in zip(gyr, self._prev_gyr, strict=True)
-        ]
+        bridged = list(gyr)
+        if LOST_SAMPLE_FACTOR * self._known_period() < dt <= MAX_GAP_S:  # (the per-sample hot path)
+            step = np.array([dt])
+            bridged = [
+                bridge_lost_samples(g.reshape(1, 3), step, p, self._known_period(), MAX_GAP_S)[0]
+                for g, p in zip(gyr, self._prev_gyr, strict=True)
+            ]
         q1 = self._filters[0].update(bridged[0], sample.acc1, sample.mag1, dt_o)
         q2 = self._filters[1].update(bridged[1], sample.acc2, sample.mag2, dt_o)
         self._prev_gyr = gyr

@@ -157,3 +157,14 @@ def test_walking_without_magnetometers_through_lost_packets(seed: int) -> None:
     err = process(rec, seed=seed).angle_deg - sim.truth.angle_deg[keep]
     late = sim.truth.t[keep] >= 10.0
     assert float(np.sqrt(np.mean(err[late] ** 2))) < 2.5
+
+
+def test_online_equals_batch_through_lost_samples() -> None:
+    sim = simulate(SimParams(exercise="walking", duration_s=6.0), np.random.default_rng(5))
+    keep = np.random.default_rng(6).random(len(sim.recording)) >= 0.1
+    keep[:3] = True
+    rec = sim.recording.rows(keep)
+    batch = process(rec, seed=5, chunk_size=57)
+    pipe = pipeline_for(rec, seed=5)
+    online = np.array([pipe.update(rec.sample(k)).angle_deg for k in range(len(rec))])
+    np.testing.assert_array_equal(online, batch.angle_deg)
