@@ -17,8 +17,11 @@ sensor synchronization problem", IROS 2010, with the sample count as the sensor 
 meets the stamps at the least-delayed sample of each burst, its last. Two corrections keep it there:
 - a pause between bursts of twice their usual length or more (the median of the last BURST_HISTORY
   pauses) is a lost packet: the chain moves on by its length at once;
-- a sample dropped inside a burst leaves the chain one period behind: when the last samples of two
-  bursts in a row arrived later than their rebuilt times, it catches up by the smaller of the lags.
+- a burst that ended with fewer samples than usual (the median of the last BURST_HISTORY) lost
+  samples inside it: the chain moves on by their periods.
+A sample lost before its packet was filled leaves the chain a period behind, and DRIFT catches it up
+within a second. (Catching up on late burst ends instead follows the link's latency jitter: walking
+with 15 ms of it read 1.4-3.7°, and 1.0-1.7° without.)
 A lag beyond MAX_LAG_S that neither explains is a gap, and the chain restarts at the stamp.
 
 :func:`bridge_lost_samples` then fills the intervals that lost samples, stamped either way, with a
@@ -88,12 +91,12 @@ class ArrivalClock:
         self.period_s = period_s
         self._last = math.nan  # t̂ of the previous sample
         self._stamp = math.nan  # ... and its stamp
-        # how late the last samples of the last two bursts arrived after their rebuilt times (s)
-        self._lags = np.full(2, math.inf)
-        self._pos = 0
-        # the last BURST_HISTORY intervals between bursts (s): their median is a burst's length
+        # the last BURST_HISTORY bursts: the pause before each (s) and its number of samples; their
+        # medians are a burst's length and size
         self._spans = np.full(BURST_HISTORY, math.nan)
+        self._sizes = np.full(BURST_HISTORY, math.nan)
         self._spos = 0
+        self._size = 0  # samples of the current burst so far
 
     def times(self, stamps: FloatArray) -> FloatArray:
         """Rebuilt times (N,) s for the next stamps (N,) s, strictly increasing; state carries over."""
@@ -107,9 +110,12 @@ class ArrivalClock:
             if last != last or s - last - step > MAX_LAG_S:
                 # the first sample, or after a gap the bursts do not explain: the stamp is all there is
                 last = s
-                self._lags[:] = math.inf
+                self._spans[:] = math.nan
+                self._sizes[:] = math.nan
+                self._size = 0
             else:
                 last = min(s, last + step)  # > last: the stamps increase, last ≤ its own stamp
+            self._size += 1
             prev = s
             out[k] = last
         self._last, self._stamp = last, prev
@@ -118,26 +124,21 @@ class ArrivalClock:
     def _burst_begins(self, span: float, prev: float, last: float) -> float:
         """A burst begins ``span`` s after the previous stamp ``prev``, whose rebuilt time was
         ``last``; returns the rebuilt time to continue the chain from."""
-        # a pause of two or more bursts' length is a lost packet: its samples' time goes before this one
-        seen = self._spans[np.isfinite(self._spans)]
-        if seen.size >= BURST_HISTORY // 2:
-            burst = float(np.median(seen))
-            lost = round(span / burst) - 1 if span > 1.5 * burst else 0
-            last += lost * burst
-        else:
-            lost = 0
-        self._spans[self._spos] = span / (lost + 1)
+        spans, sizes = self._spans[np.isfinite(self._spans)], self._sizes[np.isfinite(self._sizes)]
+        packets = 0
+        if spans.size >= BURST_HISTORY // 2:
+            # a burst that ended short of the usual size lost samples inside it: its end was later
+            # than rebuilt (but not after it arrived)
+            short = max(float(np.median(sizes)) - self._size, 0.0)
+            last = min(last + short * self.period_s, prev)
+            # a pause of two or more bursts' length: whole packets lost after it
+            burst = float(np.median(spans))
+            packets = round(span / burst) - 1 if span > 1.5 * burst else 0
+            last += packets * burst
+        self._spans[self._spos] = span / (packets + 1)
+        self._sizes[self._spos] = self._size
         self._spos = (self._spos + 1) % BURST_HISTORY
-        # the previous sample ended its burst: note how late it arrived. When the ends of the last two
-        # bursts both arrived late, the chain is behind (a dropped sample): catch up by the smaller
-        # lag (this sample's interval takes the missing time)
-        lags = self._lags
-        lags[self._pos] = max(prev - last, 0.0)
-        self._pos = (self._pos + 1) % lags.shape[0]
-        behind = float(lags.min())
-        if 0.0 < behind < math.inf:
-            last += behind
-            lags -= behind
+        self._size = 0
         return last
 
 

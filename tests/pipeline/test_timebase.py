@@ -53,19 +53,39 @@ def test_burst_stamps_are_rebuilt_to_the_sample_times(b: int) -> None:
 
 
 def test_the_clock_catches_up_after_a_dropped_sample_and_after_a_pause() -> None:
-    t = np.arange(200) * T
-    t = np.delete(t, 41)  # one sample lost inside a burst
-    t[152:] += 2.0  # the stream stops for 2 s (after a burst)
+    t = np.arange(500) * T
+    t = np.delete(t, 41)  # one sample lost before its packet was filled
+    t[252:] += 2.0  # the stream stops for 2 s (after a burst)
     stamps = arrival_stamps(t, 4)
     rebuilt = ArrivalClock(T).times(stamps)
     err = rebuilt - t
     assert np.all(np.abs(err[4:40]) < 1e-3)
-    assert np.abs(err[40:52]).max() < T + 1e-3  # one period behind for at most two more bursts ...
-    assert np.all(np.abs(err[52:152]) < 1e-3)  # ... then caught up
-    # a pause counts as whole lost bursts: within two periods for the two bursts after it (a 2 s
-    # pause is not a whole number of bursts), then exact again
-    assert np.abs(err[152:160]).max() < 2 * T
-    assert np.all(np.abs(err[160:]) < 1e-3)
+    # a period behind, caught up by the 1 % drift within a second
+    assert np.abs(err[40:252]).max() < T + 1e-3
+    assert np.all(np.abs(err[150:252]) < 1e-3)
+    # a pause counts as whole lost bursts, then the drift again (a 2 s pause is not a whole number of
+    # bursts: nothing says where in a burst's length the stream resumed)
+    assert np.abs(err[252:]).max() < 2 * T
+    assert np.abs(err[-1]) < 1e-3
+
+
+def test_bursts_with_fewer_samples_than_usual_lost_samples_inside() -> None:
+    """A link that sends what it has every 40 ms: a sample lost inside leaves a burst of 3."""
+    t = np.arange(400) * T
+    lost = np.array([101, 202, 303])
+    stamps = np.delete(arrival_stamps(t, 4), lost)
+    err = ArrivalClock(T).times(stamps) - np.delete(t, lost)
+    assert np.all(np.abs(err[4:]) < T + 1e-3)
+    assert np.mean(np.abs(err[4:]) < 1e-3) > 0.97
+
+
+def test_the_clock_does_not_follow_the_links_latency_jitter() -> None:
+    """Packets arriving 0-15 ms late at random: the rebuilt intervals stay within a tenth of a period
+    of the true ones for nearly every sample (the stamps' own intervals are off by up to 1.5 periods)."""
+    t = np.arange(2000) * T
+    late = np.random.default_rng(8).uniform(0.0, 0.015, 500)[np.arange(2000) // 4]
+    rebuilt = ArrivalClock(T).times(arrival_stamps(t, 4) + late)
+    assert np.mean(np.abs(np.diff(rebuilt)[100:] - T) < 0.1 * T) > 0.95
 
 
 def test_whole_lost_packets_are_skipped_at_once() -> None:
