@@ -20,8 +20,8 @@ meets the stamps at the least-delayed sample of each burst, its last. Two correc
 - a burst that ended with fewer samples than usual (the median of the last BURST_HISTORY) lost
   samples inside it: the chain moves on by their periods.
 A sample lost before its packet was filled leaves the chain a period behind, and DRIFT catches it up
-within a second. (Catching up on late burst ends instead follows the link's latency jitter: walking
-with 15 ms of it read 1.4-3.7°, and 1.0-1.7° without.)
+within a second. (Catching up whenever burst ends arrived late instead followed the link's latency
+jitter: walking with 0-15 ms of it read 1.8-3.6°, and 0.7-1.7° without; BENCHMARKS.md.)
 A lag beyond MAX_LAG_S that neither explains is a gap, and the chain restarts at the stamp.
 
 :func:`bridge_lost_samples` then fills the intervals that lost samples, stamped either way, with a
