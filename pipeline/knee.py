@@ -64,13 +64,7 @@ from pipeline.orientation import (
 )
 from pipeline.recording import Recording, Sample
 from pipeline.rom import RomParams, new_rom_state
-from pipeline.timebase import (
-    LOST_SAMPLE_FACTOR,
-    ArrivalClock,
-    bridge_lost_samples,
-    is_bursty,
-    nominal_period,
-)
+from pipeline.timebase import ArrivalClock, bridge_lost_samples, is_bursty, lost_samples, nominal_period
 
 FloatArray = NDArray[np.float64]
 
@@ -86,9 +80,10 @@ EVENT_NAMES: dict[int, str] = {
 DEFAULT_RATE_HZ = 100.0
 #: Up to this long, an interval that lost samples (a radio's lost packets) is integrated with its
 #: rate interpolated (``pipeline.timebase.bridge_lost_samples``); a longer one is a gap: the
-#: orientation filters restart after it (the axis and angle stages cap their own steps). Restarting
-#: at 0.1 s instead cost walking 6D with 5 % of its 4-sample packets lost 8.9° where bridging gives
-#: 3.7° (one seed; BENCHMARKS.md session 13): without a magnetometer a restart loses the heading.
+#: orientation filters restart after it (the axis and angle stages cap their own steps). Without a
+#: magnetometer a restart loses the heading: walking 6D stamped by a host, 5 % of its 4-sample
+#: packets lost, seed 1, read 8.9° restarting from 0.1 s, 3.7° from 0.3 s (rates bridged in both;
+#: BENCHMARKS.md session 13).
 MAX_GAP_S = 0.3
 #: Without a given ``rate_hz`` the pipeline measures the rate over this many first intervals (online,
 #: a serial bridge that does not say its rate) and, if it is more than RATE_TOLERANCE off the
@@ -340,10 +335,11 @@ class KneePipeline:
             self._restart_orientation()
         gyr = (np.array(sample.gyr1, dtype=np.float64), np.array(sample.gyr2, dtype=np.float64))
         bridged = list(gyr)
-        if LOST_SAMPLE_FACTOR * self._known_period() < dt <= MAX_GAP_S:  # (the per-sample hot path)
+        period = self._known_period()
+        if lost_samples(dt, period, MAX_GAP_S):  # checked first: this is the per-sample hot path
             step = np.array([dt])
             bridged = [
-                bridge_lost_samples(g.reshape(1, 3), step, p, self._known_period(), MAX_GAP_S)[0]
+                bridge_lost_samples(g.reshape(1, 3), step, p, period, MAX_GAP_S)[0]
                 for g, p in zip(gyr, self._prev_gyr, strict=True)
             ]
         q1 = self._filters[0].update(bridged[0], sample.acc1, sample.mag1, dt_o)

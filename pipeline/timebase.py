@@ -142,6 +142,13 @@ class ArrivalClock:
         return last
 
 
+def lost_samples(dt: FloatArray | float, period_s: float, max_dt_s: float) -> NDArray[np.bool_]:
+    """Where an interval dt (s, array or scalar) lost samples: longer than LOST_SAMPLE_FACTOR
+    periods, and no gap (at most ``max_dt_s``)."""
+    d = np.asarray(dt)
+    return (d > LOST_SAMPLE_FACTOR * period_s) & (d <= max_dt_s)
+
+
 def bridge_lost_samples(
     gyr: FloatArray, dt: FloatArray, prev: FloatArray | None, period_s: float, max_dt_s: float
 ) -> FloatArray:
@@ -155,7 +162,7 @@ def bridge_lost_samples(
     ``g + (g_prev − g)(dt − T)/(2 dt)``. Other rows are returned unchanged.
     """
     out = np.array(gyr, dtype=np.float64)
-    lost = (dt > LOST_SAMPLE_FACTOR * period_s) & (dt <= max_dt_s)
+    lost = lost_samples(dt, period_s, max_dt_s)
     if not lost.any():
         return out
     before = np.empty_like(out)

@@ -139,7 +139,7 @@ def test_online_equals_batch_on_host_stamped_bursts() -> None:
 
 def test_online_without_a_rate_learns_the_bursts_from_the_first_intervals() -> None:
     """A live source that does not say its rate: the first intervals decide, as for the rate (the
-    samples before are integrated as stamped: 0.9° against 2.2° as stamped throughout, 0.4° batch)."""
+    samples before are integrated as stamped: 0.9° against 2.1° as stamped throughout, 0.4° batch)."""
     sim = simulate(SimParams(exercise="walking", duration_s=20.0), np.random.default_rng(6))
     rec = dataclasses.replace(sim.recording, t=arrival_stamps(sim.recording.t, 4))
     late = sim.truth.t >= 10.0
