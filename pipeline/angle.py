@@ -339,6 +339,56 @@ def eq39_angle(r1: FloatArray, r2c: FloatArray, j1: FloatArray, j2s: FloatArray,
     return math.atan2(sin_part, cos_part)
 
 
+#: the zero pose's own hinge heading needs both views of the axis this far from vertical (the
+#: horizontal part of the unit axis, ≈ sin 17°); nearer vertical, today's δ stands in
+ZERO_HEADING_MIN_H = 0.3
+#: ... and an axis converged this long (s): a just-converged axis can still be 10-20° off, and
+#: switching between the two headings as convergence came and went made a 12-s squat recording
+#: (9D, soft tissue, seed 2) read up to 50° off for half a second (RMSE 0.7 → 4.3°)
+ZERO_HEADING_AFTER_S = 3.0
+
+
+@nb.njit(cache=True)
+def _zero_heading_own(st: FloatArray) -> bool:
+    """Whether the zero pose is evaluated with its own hinge heading (zero_pose_angle): the axis
+    converged ZERO_HEADING_AFTER_S ago, and the sensors have not slipped since the zero pose (with a
+    re-initialisation the axes are those of a new mounting, meaningless in the zero pose's
+    orientations; the angle is carried over the slip instead, see note_reinitialisation)."""
+    return bool(st[A_T_CONV] >= ZERO_HEADING_AFTER_S and st[A_FLEX_FROZEN] == 0.0)
+
+
+@nb.njit(cache=True)
+def zero_pose_angle(
+    zq: FloatArray, rz: FloatArray, j1: FloatArray, j2s: FloatArray, work: FloatArray, own: bool
+) -> float:
+    """Eq. 3.9 at the zero pose (rad), with today's axes and the zero pose's own hinge heading.
+
+    The heading offset between the two filters' earth frames at the zero pose is the one that makes
+    R1 j1 and Rz(δ₀) R2 j2s point the same way horizontally there. Evaluating the zero pose with it,
+    not with today's δ, keeps the zero fixed when a filter's heading moves after it: gyro drift
+    without magnetometer, a disturbed field, or magnetometers that swung a filter's north before
+    they were dropped. ``rz`` (3, 3) = Rz(today's δ), used where the axis is near vertical at the
+    zero pose (the heading of a vertical axis says nothing).
+    """
+    r0 = np.empty((3, 3))
+    q2 = np.empty((3, 3))
+    r2 = np.empty((3, 3))
+    quat_to_matrix(zq[ZQ1], r0)
+    quat_to_matrix(zq[ZQ2], q2)
+    h1, h2 = work[0], work[1]
+    _matvec(r0, j1, h1)
+    _matvec(q2, j2s, h2)
+    n1 = math.sqrt(h1[0] * h1[0] + h1[1] * h1[1])
+    n2 = math.sqrt(h2[0] * h2[0] + h2[1] * h2[1])
+    if not own or min(n1, n2) < ZERO_HEADING_MIN_H:
+        r2[:, :] = rz @ q2
+    else:
+        rz0 = np.empty((3, 3))
+        rotz_matrix(math.atan2(h1[1], h1[0]) - math.atan2(h2[1], h2[0]), rz0)
+        r2[:, :] = rz0 @ q2
+    return eq39_angle(r0, r2, j1, j2s, work)
+
+
 @nb.njit(cache=True)
 def _accumulate(zq: FloatArray, row: int, q: FloatArray) -> None:
     ref = zq[row]
@@ -393,14 +443,10 @@ def apply_zero_request(
     cur_dur = st[A_PREV_T] - st[A_CUR_T0] + 0.01 if st[A_CUR_N] > 0.0 else 0.0
     select_zero(st, zq, q1, q2, cur_dur)
     st[A_ZERO_REQ] = 2.0
-    r0 = np.empty((3, 3))
-    r2 = np.empty((3, 3))
     rz = np.empty((3, 3))
-    quat_to_matrix(zq[ZQ1], r0)
-    quat_to_matrix(zq[ZQ2], r2)
     rotz_matrix(st[A_DELTA_FULL], rz)
     j2s = st[A_SIGN] * j2
-    alpha_0 = eq39_angle(r0, rz @ r2, j1, j2s, np.empty((6, 3)))
+    alpha_0 = zero_pose_angle(zq, rz, j1, j2s, np.empty((6, 3)), _zero_heading_own(st))
     st[A_BIAS] = -math.degrees(st[A_FLEX] * alpha_0)
     return float(st[A_BIAS])
 
@@ -786,13 +832,9 @@ def angle_step(
     for k in range(3):
         j2s[k] = sign * j2[k]
     alpha_m = eq39_angle(r1, r2c, j1, j2s, work)
-    # zero pose, evaluated with today's axis and heading
-    rzero1 = np.empty((3, 3))
-    rzero2 = np.empty((3, 3))
-    quat_to_matrix(zq[ZQ1], rzero1)
-    quat_to_matrix(zq[ZQ2], qtmp)
-    rzero2[:, :] = rz @ qtmp
-    alpha_0 = eq39_angle(rzero1, rzero2, j1, j2s, work)
+    # zero pose, evaluated with today's axis and its own heading (zero_pose_angle)
+    own = _zero_heading_own(st)
+    alpha_0 = zero_pose_angle(zq, rz, j1, j2s, work, own)
     meas = wrap_pi(alpha_m - alpha_0)
     # what eq. 3.9 read with the previous δ: the difference is δ's correction (fast while the axis
     # is new: δ from a wrong axis is worthless), which the gyro fusion must not low-pass like noise.
@@ -809,8 +851,7 @@ def angle_step(
         rotz_matrix(delta_prev, rzp)
         r2c[:, :] = rzp @ r2
         alpha_mp = eq39_angle(r1, r2c, j1, j2s, work)
-        rzero2[:, :] = rzp @ qtmp
-        alpha_0p = eq39_angle(rzero1, rzero2, j1, j2s, work)
+        alpha_0p = zero_pose_angle(zq, rzp, j1, j2s, work, own)
         meas_shift = wrap_pi(meas - wrap_pi(alpha_mp - alpha_0p))
 
     if st[A_FLEX_LOCKED] != 0.0 and st[A_FLEX_FROZEN] == 0.0:

@@ -71,3 +71,27 @@ def test_an_unknown_axis_keeps_the_fusion_low_pass() -> None:
     for _ in range(200):
         stage.step(30.0, converged=False, spread_deg=40.0)
     assert stage.step(0.0, converged=False, spread_deg=40.0) > 50.0
+
+
+def _zero_angle(zq2_heading_deg: float, delta_deg: float, own: bool) -> float:
+    """Eq. 3.9 at the zero pose (deg) with sensor 2's zero orientation turned about the vertical."""
+    zq = np.zeros((6, 4))
+    zq[angle_stage.ZQ1] = Rotation.from_matrix(R1_ZERO).as_quat(scalar_first=True)
+    turned = Rotation.from_euler("z", zq2_heading_deg, degrees=True).as_matrix() @ R2_ZERO
+    zq[angle_stage.ZQ2] = Rotation.from_matrix(turned).as_quat(scalar_first=True)
+    rz = np.empty((3, 3))
+    angle_stage.rotz_matrix(math.radians(delta_deg), rz)
+    return math.degrees(angle_stage.zero_pose_angle(zq, rz, J1, J2, np.empty((6, 3)), own))
+
+
+def test_the_zero_pose_keeps_its_angle_when_a_heading_moves_after_it() -> None:
+    """Sensor 2's north at the zero pose differs from today's (gyro drift without magnetometer, or
+    magnetometers dropped as out of their gyroscopes' frames): with its own hinge heading the zero
+    pose reads what it read in today's frames; with today's δ it did not."""
+    here = _zero_angle(0.0, 0.0, own=True)
+    assert math.isclose(here, _zero_angle(0.0, 0.0, own=False), abs_tol=1e-9)
+    for heading in (35.0, -120.0):
+        assert math.isclose(_zero_angle(heading, 0.0, own=True), here, abs_tol=1e-9)
+        assert abs(_zero_angle(heading, 0.0, own=False) - here) > 1.0
+        # today's δ is right only where it undoes that turn
+        assert math.isclose(_zero_angle(heading, -heading, own=False), here, abs_tol=1e-9)
