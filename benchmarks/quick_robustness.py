@@ -9,7 +9,9 @@ the period while the samples stay regular (host-side stamps); ``live`` feeds the
 to a pipeline left at the nominal 100 Hz (a serial bridge that does not say its rate); ``clock``
 adds that many seconds to every timestamp (a file stamped with the Unix time); ``burst`` stamps the
 samples as a host receiving them in packets of that many would (all of a packet within a millisecond,
-at the time its last sample was taken). ``heel_strike_g`` only
+at the time its last sample was taken). ``mag_axes`` passes the magnetometer readings of the sensors
+it names ("2": the shank's, "12": both) in the axes of an MPU-9250's AK8963 (x and y swapped, z
+reversed against the gyroscope's; ``pipeline.mag_frame``). ``heel_strike_g`` only
 acts in walking (the other exercises have no foot contacts: their row repeats the soft-tissue one).
 """
 
@@ -25,7 +27,9 @@ from pipeline import KneePipeline, PipelineParams, process
 from pipeline.recording import Recording
 from pipeline.simulate import SimParams, simulate
 
-TRANSFORMS = ("drop", "stamp_jitter", "live", "clock", "burst")
+TRANSFORMS = ("drop", "stamp_jitter", "live", "clock", "burst", "mag_axes")
+#: AK8963 readings in MPU-9250 gyroscope axes: (y, x, −z)
+AK8963 = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 
 
 def perturbed(rec: Recording, c: dict[str, Any], seed: int) -> tuple[Recording, np.ndarray]:
@@ -50,6 +54,11 @@ def perturbed(rec: Recording, c: dict[str, Any], seed: int) -> tuple[Recording, 
         out = dataclasses.replace(out, t=rec.t[ends] + (np.arange(len(rec)) % b)[keep] * 1e-4)
     if "clock" in c:
         out = dataclasses.replace(out, t=out.t + c["clock"])
+    if "mag_axes" in c:
+        assert out.mag1 is not None and out.mag2 is not None
+        m1 = out.mag1 @ AK8963.T if "1" in c["mag_axes"] else out.mag1
+        m2 = out.mag2 @ AK8963.T if "2" in c["mag_axes"] else out.mag2
+        out = dataclasses.replace(out, mag1=m1, mag2=m2)
     return out, keep
 
 
@@ -86,6 +95,8 @@ cases: list[dict[str, Any]] = [
     dict(burst=8, magnetometer=False),
     dict(burst=4, drop=0.05, magnetometer=False),
     dict(burst=2, rate_hz=40.0, live=True),
+    dict(mag_axes="2", soft_tissue=True, off_axis_deg=3.0),
+    dict(mag_axes="12", soft_tissue=True, off_axis_deg=3.0),
 ]
 ex: Any = sys.argv[1] if len(sys.argv) > 1 else "walking"
 for c in cases:

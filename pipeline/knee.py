@@ -54,6 +54,7 @@ from pipeline.kernel import (
     O_STILL,
     run_block,
 )
+from pipeline.mag_frame import MagFrameCheck
 from pipeline.orientation import (
     DEFAULT_FILTER,
     FILTER_NAMES,
@@ -119,6 +120,8 @@ class PipelineParams:
             "thesis" (relative-orientation constraint with the angle stage's heading correction).
         zero_pose_window_s: still time needed for the automatic zero pose.
         auto_zero_pose: take the zero pose (0°) from the first still period at the start.
+        check_magnetometer_frame: test whether each magnetometer's readings turn with its
+            gyroscope, and drop both magnetometers from where one does not (``pipeline.mag_frame``).
     """
 
     orientation: str = DEFAULT_FILTER
@@ -129,6 +132,7 @@ class PipelineParams:
     model: str = "hybrid"
     zero_pose_window_s: float = 1.0
     auto_zero_pose: bool = True
+    check_magnetometer_frame: bool = True
     axis: AxisParams = field(default_factory=AxisParams)
     angle: AngleParams = field(default_factory=AngleParams)
     rom: RomParams = field(default_factory=RomParams)
@@ -230,6 +234,8 @@ class Summary:
     escape_moves: int = 0
     relative_moves: int = 0
     mh_acceptance: float = math.nan
+    # what pipeline.mag_frame decided about the magnetometers ("" without any)
+    magnetometer: str = ""
 
     def lines(self) -> list[str]:
         """A one-screen human summary."""
@@ -252,7 +258,7 @@ class Summary:
             f"({self.escape_moves} escapes, {self.relative_moves} to the relative-orientation fit), "
             "MH acceptance "
             + (f"{100.0 * self.mh_acceptance:.0f}%" if math.isfinite(self.mh_acceptance) else "-"),
-        ]
+        ] + ([f"magnetometers     {self.magnetometer}"] if self.magnetometer else [])
 
 
 @dataclass(frozen=True)
@@ -320,6 +326,9 @@ class KneePipeline:
         self._rep_roms: list[float] = []
         self._last_out = np.full(N_OUT, np.nan)
         self._last_q = (np.array([1.0, 0, 0, 0]), np.array([1.0, 0, 0, 0]))
+        # does each magnetometer turn with its gyroscope (None: not checked), and was any reading seen
+        self._mag_check = MagFrameCheck() if self.params.check_magnetometer_frame else None
+        self._mag_seen = False
 
     # --- the online API ---------------------------------------------------------------------------
     def update(self, sample: Sample) -> Frame:
@@ -342,8 +351,28 @@ class KneePipeline:
                 bridge_lost_samples(g.reshape(1, 3), step, p, period, MAX_GAP_S)[0]
                 for g, p in zip(gyr, self._prev_gyr, strict=True)
             ]
-        q1 = self._filters[0].update(bridged[0], sample.acc1, sample.mag1, dt_o)
-        q2 = self._filters[1].update(bridged[1], sample.acc2, sample.mag2, dt_o)
+        mag1, mag2 = sample.mag1, sample.mag2
+        check = self._mag_check
+        if check is not None and check.dropped:
+            mag1 = mag2 = None
+        elif (
+            check is not None
+            and not check.aligned
+            and (self._mag_seen or mag1 is not None or mag2 is not None)
+        ):
+            # every row from the first reading on, as in batch (the turns between readings count)
+            nan = np.full((1, 3), math.nan)
+            r1, r2 = self._checked_mag(
+                (bridged[0].reshape(1, 3), bridged[1].reshape(1, 3)),
+                (nan if mag1 is None else np.asarray(mag1, dtype=np.float64).reshape(1, 3),
+                 nan if mag2 is None else np.asarray(mag2, dtype=np.float64).reshape(1, 3)),
+                np.array([dt_o]),
+            )  # fmt: skip
+            assert r1 is not None and r2 is not None
+            mag1 = r1[0] if np.all(np.isfinite(r1)) else None
+            mag2 = r2[0] if np.all(np.isfinite(r2)) else None
+        q1 = self._filters[0].update(bridged[0], sample.acc1, mag1, dt_o)
+        q2 = self._filters[1].update(bridged[1], sample.acc2, mag2, dt_o)
         self._prev_gyr = gyr
         out = self._run(
             np.array([t]),
@@ -354,7 +383,7 @@ class KneePipeline:
             np.asarray(sample.acc2, dtype=np.float64).reshape(1, 3),
             q1.reshape(1, 4),
             q2.reshape(1, 4),
-            np.array([1.0 if sample.mag1 is not None and sample.mag2 is not None else 0.0]),
+            np.array([1.0 if mag1 is not None and mag2 is not None else 0.0]),
         )
         self._prev_t = t
         self._prev_stamp = sample.t
@@ -410,6 +439,7 @@ class KneePipeline:
             escape_moves=int(sc[S_CHECKS]),
             relative_moves=int(sc[S_ORI_MOVES]),
             mh_acceptance=float(sc[S_MH_ACCEPTED] / sc[S_MH_TRIED]) if sc[S_MH_TRIED] > 0 else math.nan,
+            magnetometer=self._mag_check.status() if self._mag_seen and self._mag_check else "",
         )
 
     # --- internals --------------------------------------------------------------------------------
@@ -448,7 +478,23 @@ class KneePipeline:
     def _restart_orientation(self) -> None:
         for f in self._filters:
             f.reset()
+        if self._mag_check is not None:
+            self._mag_check.restart()
         note_gap(self._kst)
+
+    def _checked_mag(
+        self, gyr: tuple[FloatArray, FloatArray], mag: tuple[FloatArray | None, FloatArray | None],
+        dt: FloatArray,
+    ) -> tuple[FloatArray | None, FloatArray | None]:  # fmt: skip
+        """Both sensors' magnetometer readings (N, 3) as the filters should see them: NaN from where
+        ``pipeline.mag_frame`` found one of them out of its gyroscope's frame."""
+        m1, m2 = mag
+        if m1 is None or m2 is None:
+            return m1, m2
+        self._mag_seen = self._mag_seen or bool(np.isfinite(m1).any() or np.isfinite(m2).any())
+        if self._mag_check is None:
+            return m1, m2
+        return self._mag_check.apply(gyr, (m1, m2), dt)
 
     def _run(
         self, t: FloatArray, stamps: FloatArray, g1: FloatArray, a1: FloatArray, g2: FloatArray,
@@ -542,13 +588,12 @@ class KneePipeline:
         period = self._known_period()
         b1 = bridge_lost_samples(rec.gyr1, dt, self._prev_gyr[0], period, MAX_GAP_S)
         b2 = bridge_lost_samples(rec.gyr2, dt, self._prev_gyr[1], period, MAX_GAP_S)
-        q1 = self._filters[0].update_batch(b1, rec.acc1, rec.mag1, dt_o)
-        q2 = self._filters[1].update_batch(b2, rec.acc2, rec.mag2, dt_o)
+        m1, m2 = self._checked_mag((b1, b2), (rec.mag1, rec.mag2), dt_o)
+        q1 = self._filters[0].update_batch(b1, rec.acc1, m1, dt_o)
+        q2 = self._filters[1].update_batch(b2, rec.acc2, m2, dt_o)
         self._prev_gyr = (rec.gyr1[-1].copy(), rec.gyr2[-1].copy())
-        if rec.mag1 is not None and rec.mag2 is not None:
-            mag = (np.all(np.isfinite(rec.mag1), axis=1) & np.all(np.isfinite(rec.mag2), axis=1)).astype(
-                float
-            )
+        if m1 is not None and m2 is not None:
+            mag = (np.all(np.isfinite(m1), axis=1) & np.all(np.isfinite(m2), axis=1)).astype(float)
         else:
             mag = np.zeros(n)
         # the axis and angle stages see the rates the orientation filters integrate: minus their gyro

@@ -1,0 +1,283 @@
+"""Does each magnetometer measure in its gyroscope's frame? The gyroscope says how the sensor turned.
+
+A field fixed in the earth, seen from a sensor that turned by ΔR (body frame, from the integrated
+rate) between two magnetometer samples, must have turned by ΔRᵀ: m_b = ΔRᵀ m_a. Many 9-axis boards
+put a magnetometer chip in the package with axes of its own: the MPU-9250's AK8963 has x and y
+swapped and z reversed against the accelerometer and gyroscope, the LSM9DS1's magnetometer has x
+reversed. A recording that passes such readings on unrotated gives each orientation filter a north
+that swings with every turn of the segment, and the knee angle follows it (simulator, one sensor's
+axes swapped as the AK8963's: walking 2.5-3.2°, squats 1.5-33°, seated extensions 1.1-134° at
+t ≥ 10 s, against 0.8-1.5° for the same recordings without magnetometer; ``mag_axes`` rows of
+``benchmarks/quick_robustness.py``).
+
+:class:`MagFrameCheck` scores pairs of unit readings between which the sensor turned at least
+MIN_TURN_DEG: the squared angle between the predicted ΔRᵀ m̂_a and the measured m̂_b, against the
+squared turn of m̂_a itself. Their ratio is 0.05-0.1 for a magnetometer in the gyroscope's frame in
+the simulator and 0.1-0.4 on BROAD's real IMU (all 8 trials, 60-s windows), 0.9-2.4 for the same
+readings in AK8963 axes. Per sensor, causally and once:
+
+- ``aligned``: ratio ≤ ALIGNED_RATIO after MIN_PAIRS pairs (≤ LATE_RATIO after MAX_PAIRS); the
+  readings pass unchanged;
+- ``inconsistent``: ratio ≥ INCONSISTENT_RATIO after QUICK_PAIRS pairs, or above LATE_RATIO after
+  MAX_PAIRS; from then on both sensors' magnetometers are dropped and the pipeline runs 6D, as it
+  would without magnetometer columns.
+
+The same ratio is computed for the 23 other axis-aligned frames (the proper rotations of a cube,
+every signed permutation of the axes, one of each pair C, −C, which see the same turns). Where one of
+them fits (ratio ≤ FITS_RATIO), the status names it, so that the set-up can be fixed at the source.
+Readings are never rotated into that frame: the filters would have to change their north
+mid-recording, and every estimate that holds the relative heading with them. Tried on walking with
+the shank's axes swapped: rotated readings that VQF converged to read up to 16° off within 7 s;
+restarting the filter's heading on them, 40-120° until the zero pose and branch were found again;
+dropped, 0.8-1.5° at t ≥ 10 s, as without magnetometer. Holding the readings back until the check
+has passed cost aligned magnetometers their first seconds (9D squats 1.1 → 10.4° at t ≥ 10 s on one
+seed; a still thigh never passes).
+
+Hard-iron offsets of an uncalibrated magnetometer (30 µT in the simulator: ratio 0.3) and slow field
+changes are not what this looks for; the orientation filters' disturbance rejection and the hinge's
+own heading check (``pipeline.kernel``) deal with those.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numba as nb
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+#: the pair of readings counts once the sensor has turned this much between them
+MIN_TURN_DEG = 25.0
+#: ... within this long (s); longer, the anchor moves on (gyroscope bias and a changing field)
+MAX_SPAN_S = 2.0
+#: a clearly wrong frame is dropped after this many pairs ...
+QUICK_PAIRS = 3
+INCONSISTENT_RATIO = 1.2
+#: ... otherwise the decision waits for this many (1-3 s of walking, 5-15 s of squats)
+MIN_PAIRS = 4
+ALIGNED_RATIO = 0.5
+#: between the two, the decision waits for this many, then takes this ratio as the limit
+MAX_PAIRS = 12
+LATE_RATIO = 0.7
+#: another axis-aligned frame this consistent is named in the status
+FITS_RATIO = 0.4
+
+UNDECIDED = 0
+ALIGNED = 1
+INCONSISTENT = 2
+STATUS_NAMES = {UNDECIDED: "undecided", ALIGNED: "aligned", INCONSISTENT: "inconsistent"}
+
+# scalar state of one sensor's check
+M_STATUS = 0
+M_PAIRS = 1
+M_ANCHORED = 2  # 1 once an anchor reading is held
+M_SPAN = 3  # s since the anchor
+N_SCALARS = 4
+
+
+def _cube_rotations() -> FloatArray:
+    """The 24 signed permutation matrices with determinant +1, the identity first, (24, 3, 3)."""
+    out = []
+    for perm in itertools.permutations(range(3)):
+        for signs in itertools.product((1.0, -1.0), repeat=3):
+            c = np.zeros((3, 3))
+            for row, (col, s) in enumerate(zip(perm, signs, strict=True)):
+                c[row, col] = s
+            if np.linalg.det(c) > 0:
+                out.append(c)
+    out.sort(key=lambda c: 0 if np.array_equal(c, np.eye(3)) else 1)
+    return np.array(out)
+
+
+#: (24, 3, 3) candidate frames C: readings in the gyroscope's frame would be ±C m
+CANDIDATES = _cube_rotations()
+N_CANDIDATES = CANDIDATES.shape[0]
+
+
+class MagFrameCheck:
+    """The check for both sensors of a recording (state arrays for :func:`check_block`).
+
+    Attributes:
+        sc: (2, N_SCALARS) per-sensor scalars (M_*).
+        dr: (2, 3, 3) body rotation since the anchor reading, R_anchor_now.
+        anchor: (2, 3) the anchor's unit reading (magnetometer frame).
+        err, turn: (2, N_CANDIDATES) Σ squared prediction error / Σ squared predicted turn, rad².
+    """
+
+    def __init__(self) -> None:
+        self.sc = np.zeros((2, N_SCALARS))
+        self.dr = np.tile(np.eye(3), (2, 1, 1))
+        self.anchor = np.zeros((2, 3))
+        self.err = np.zeros((2, N_CANDIDATES))
+        self.turn = np.zeros((2, N_CANDIDATES))
+
+    @property
+    def dropped(self) -> bool:
+        """A sensor was found inconsistent: both magnetometers are dropped from then on."""
+        return bool(self.sc[0, M_STATUS] == INCONSISTENT or self.sc[1, M_STATUS] == INCONSISTENT)
+
+    @property
+    def aligned(self) -> bool:
+        """Both sensors were found aligned: the readings pass unchanged from then on."""
+        return bool(self.sc[0, M_STATUS] == ALIGNED and self.sc[1, M_STATUS] == ALIGNED)
+
+    def restart(self) -> None:
+        """A gap in the data: the anchors lapse (decisions and sums stay)."""
+        self.sc[:, M_ANCHORED] = 0.0
+
+    def apply(
+        self, gyr: tuple[FloatArray, FloatArray], mag: tuple[FloatArray, FloatArray], dt: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """Check the next rows and return both sensors' readings as the filters should see them.
+
+        gyr, mag: per sensor (N, 3) rad/s and any unit (NaN rows: no reading); dt: (N,) s.
+        Returns new (N, 3) arrays, unchanged until either sensor is found inconsistent and NaN from
+        that row on.
+        """
+        out1 = np.ascontiguousarray(mag[0], dtype=np.float64).copy()
+        out2 = np.ascontiguousarray(mag[1], dtype=np.float64).copy()
+        check_block(
+            self.sc, self.dr, self.anchor, self.err, self.turn, CANDIDATES,
+            np.ascontiguousarray(gyr[0], dtype=np.float64), np.ascontiguousarray(gyr[1], dtype=np.float64),
+            np.ascontiguousarray(dt, dtype=np.float64), out1, out2,
+        )  # fmt: skip
+        return out1, out2
+
+    def status(self) -> str:
+        """One line: what was decided for each sensor."""
+        parts = []
+        for n in range(2):
+            code = int(self.sc[n, M_STATUS])
+            text = f"sensor {n + 1} {STATUS_NAMES[code]}"
+            if code == INCONSISTENT:
+                r = _ratios(self.err[n], self.turn[n])
+                best = int(np.argmin(r))
+                if best != 0 and r[best] <= FITS_RATIO:
+                    axes = _axes_text(CANDIDATES[best])
+                    text += f" (its readings fit the gyroscope's x, y, z as its {axes}, up to sign)"
+            parts.append(text)
+        if self.dropped:
+            parts.append("magnetometers ignored")
+        return ", ".join(parts)
+
+
+def _axes_text(c: FloatArray) -> str:
+    """'(+y, +x, -z)': which reading axis gives each gyroscope-frame axis (up to an overall sign)."""
+    names = "xyz"
+    cols = [int(np.flatnonzero(row)[0]) for row in c]
+    return "(" + ", ".join(("+" if c[i, cols[i]] > 0 else "-") + names[cols[i]] for i in range(3)) + ")"
+
+
+@nb.njit(cache=True)
+def _rotate_by_rate(dr: FloatArray, g: FloatArray, dt: float) -> None:
+    """dr := dr · exp([g dt]×) (Rodrigues), dr (3, 3), g (3,) rad/s."""
+    wx, wy, wz = g[0] * dt, g[1] * dt, g[2] * dt
+    th = math.sqrt(wx * wx + wy * wy + wz * wz)
+    if th < 1e-12:
+        return
+    kx, ky, kz = wx / th, wy / th, wz / th
+    s, c = math.sin(th), math.cos(th)
+    v = 1.0 - c
+    e = np.empty((3, 3))
+    e[0, 0] = c + kx * kx * v
+    e[0, 1] = kx * ky * v - kz * s
+    e[0, 2] = kx * kz * v + ky * s
+    e[1, 0] = ky * kx * v + kz * s
+    e[1, 1] = c + ky * ky * v
+    e[1, 2] = ky * kz * v - kx * s
+    e[2, 0] = kz * kx * v - ky * s
+    e[2, 1] = kz * ky * v + kx * s
+    e[2, 2] = c + kz * kz * v
+    dr[:, :] = dr @ e
+
+
+@nb.njit(cache=True)
+def _angle(u: FloatArray, v: FloatArray) -> float:
+    """Angle (rad) between unit vectors u, v (3,)."""
+    d = u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+    return math.acos(min(1.0, max(-1.0, d)))
+
+
+@nb.njit(cache=True)
+def _score_pair(
+    dr: FloatArray, ma: FloatArray, mb: FloatArray, cands: FloatArray, err: FloatArray, turn: FloatArray
+) -> None:
+    """Add one pair: for each candidate C, ∠(ΔRᵀ C m̂_a, C m̂_b)² to err and ∠(C m̂_a, ΔRᵀ C m̂_a)² to turn."""
+    for k in range(cands.shape[0]):
+        u = cands[k] @ ma
+        p = dr.T @ u
+        v = cands[k] @ mb
+        e = _angle(p, v)
+        t = _angle(u, p)
+        err[k] += e * e
+        turn[k] += t * t
+
+
+@nb.njit(cache=True)
+def _ratios(err: FloatArray, turn: FloatArray) -> FloatArray:
+    r = np.empty(err.shape[0])
+    for k in range(err.shape[0]):
+        r[k] = math.sqrt(err[k] / turn[k]) if turn[k] > 0.0 else math.inf
+    return r
+
+
+@nb.njit(cache=True)
+def _decide(sc: FloatArray, err: FloatArray, turn: FloatArray, n: int) -> None:
+    """Settle sensor n's status (see the module docstring)."""
+    pairs = sc[n, M_PAIRS]
+    if pairs < QUICK_PAIRS:
+        return
+    r = math.sqrt(err[n, 0] / turn[n, 0]) if turn[n, 0] > 0.0 else math.inf
+    if r >= INCONSISTENT_RATIO:
+        sc[n, M_STATUS] = INCONSISTENT
+    elif pairs >= MIN_PAIRS and r <= ALIGNED_RATIO:
+        sc[n, M_STATUS] = ALIGNED
+    elif pairs >= MAX_PAIRS:
+        sc[n, M_STATUS] = ALIGNED if r <= LATE_RATIO else INCONSISTENT
+
+
+@nb.njit(cache=True)
+def check_block(
+    sc: FloatArray, dr: FloatArray, anchor: FloatArray, err: FloatArray, turn: FloatArray,
+    cands: FloatArray, g1: FloatArray, g2: FloatArray, dt: FloatArray, m1: FloatArray, m2: FloatArray,
+) -> None:  # fmt: skip
+    """Run the check over rows (see :class:`MagFrameCheck`); blanks m1, m2 (N, 3) in place from the
+    row on which a sensor is found inconsistent."""
+    mb = np.empty(3)
+    for k in range(dt.shape[0]):
+        dropped = sc[0, M_STATUS] == INCONSISTENT or sc[1, M_STATUS] == INCONSISTENT
+        for n in range(2):
+            if dropped or sc[n, M_STATUS] != UNDECIDED:
+                continue
+            g = g1[k] if n == 0 else g2[k]
+            m = m1[k] if n == 0 else m2[k]
+            if sc[n, M_ANCHORED] != 0.0:
+                _rotate_by_rate(dr[n], g, dt[k])
+                sc[n, M_SPAN] += dt[k]
+            if not (math.isfinite(m[0]) and math.isfinite(m[1]) and math.isfinite(m[2])):
+                continue
+            norm = math.sqrt(m[0] * m[0] + m[1] * m[1] + m[2] * m[2])
+            if norm <= 0.0:
+                continue
+            for i in range(3):
+                mb[i] = m[i] / norm
+            renew = sc[n, M_ANCHORED] == 0.0 or sc[n, M_SPAN] > MAX_SPAN_S
+            if not renew:
+                tr = dr[n, 0, 0] + dr[n, 1, 1] + dr[n, 2, 2]
+                turned = math.degrees(math.acos(min(1.0, max(-1.0, 0.5 * (tr - 1.0)))))
+                if turned >= MIN_TURN_DEG:
+                    _score_pair(dr[n], anchor[n], mb, cands, err[n], turn[n])
+                    sc[n, M_PAIRS] += 1.0
+                    _decide(sc, err, turn, n)
+                    renew = True
+            if renew:
+                anchor[n, :] = mb
+                dr[n, :, :] = np.eye(3)
+                sc[n, M_ANCHORED] = 1.0
+                sc[n, M_SPAN] = 0.0
+        if sc[0, M_STATUS] == INCONSISTENT or sc[1, M_STATUS] == INCONSISTENT:
+            m1[k, :] = math.nan
+            m2[k, :] = math.nan

@@ -1,0 +1,112 @@
+"""The magnetometer-frame check (pipeline.mag_frame) on real BROAD readings and in the pipeline."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline import PipelineParams, process
+from pipeline.knee import pipeline_for
+from pipeline.mag_frame import ALIGNED, INCONSISTENT, M_STATUS, UNDECIDED, MagFrameCheck
+from pipeline.recording import Recording
+from pipeline.simulate import SimParams, simulate
+
+REPO = Path(__file__).resolve().parents[2]
+EXCERPT = REPO / "tests" / "data" / "broad" / "07_undisturbed_fast_rotation_B_16s-46s_every2nd.csv.gz"
+#: an MPU-9250's AK8963 readings in the gyroscope's axes: (y, x, −z)
+AK8963 = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+
+
+@pytest.fixture(scope="module")
+def broad() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    d = np.loadtxt(EXCERPT, delimiter=",", skiprows=1)
+    dt = np.full(len(d), float(np.median(np.diff(d[:, 0]))))
+    return d[:, 1:4], d[:, 7:10], dt
+
+
+def test_a_real_magnetometer_in_its_gyroscopes_frame_is_aligned(broad: tuple[np.ndarray, ...]) -> None:
+    gyr, mag, dt = broad
+    check = MagFrameCheck()
+    m1, m2 = check.apply((gyr, gyr), (mag, mag), dt)
+    assert list(check.sc[:, M_STATUS]) == [ALIGNED, ALIGNED]
+    np.testing.assert_array_equal(m1, mag)  # passed on unchanged
+    np.testing.assert_array_equal(m2, mag)
+    assert check.status() == "sensor 1 aligned, sensor 2 aligned"
+
+
+def test_real_readings_in_swapped_axes_are_dropped_and_the_axes_named(broad: tuple[np.ndarray, ...]) -> None:
+    gyr, mag, dt = broad
+    check = MagFrameCheck()
+    m1, m2 = check.apply((gyr, gyr), (mag, mag @ AK8963.T), dt)
+    assert check.sc[1, M_STATUS] == INCONSISTENT
+    assert check.sc[0, M_STATUS] in (UNDECIDED, ALIGNED)
+    dropped = np.flatnonzero(np.isnan(m2[:, 0]))
+    assert dropped.size > 0 and dropped[0] < len(dt) // 2  # 12 s into the excerpt (row 1726 of 4286)
+    assert np.all(np.isnan(m1[dropped[0] :])) and np.all(np.isnan(m2[dropped[0] :]))  # both, from then on
+    np.testing.assert_array_equal(m1[: dropped[0]], mag[: dropped[0]])
+    assert "sensor 2 inconsistent" in check.status()
+    assert "(+y, +x, -z)" in check.status()
+    assert check.status().endswith("magnetometers ignored")
+
+
+def test_the_check_decides_the_same_row_by_row_and_in_blocks(broad: tuple[np.ndarray, ...]) -> None:
+    gyr, mag, dt = broad
+    swapped = mag @ AK8963.T
+    whole = MagFrameCheck().apply((gyr, gyr), (mag, swapped), dt)
+    rows = MagFrameCheck()
+    parts = [
+        rows.apply((gyr[k : k + 1], gyr[k : k + 1]), (mag[k : k + 1], swapped[k : k + 1]), dt[k : k + 1])
+        for k in range(800)
+    ]
+    for n in range(2):
+        np.testing.assert_array_equal(np.concatenate([p[n] for p in parts]), whole[n][:800])
+
+
+def _sim(exercise: str, seed: int) -> tuple[Recording, np.ndarray, np.ndarray]:
+    sim = simulate(
+        SimParams(exercise=exercise, soft_tissue=True, off_axis_deg=3.0), np.random.default_rng(seed)
+    )
+    return sim.recording, sim.truth.t, sim.truth.angle_deg
+
+
+def _late_rmse(angle: np.ndarray, t: np.ndarray, truth: np.ndarray) -> float:
+    e = angle - truth
+    return float(np.sqrt(np.mean(e[t >= 10.0] ** 2)))
+
+
+def test_a_simulated_magnetometer_in_its_frame_changes_nothing() -> None:
+    rec, _, _ = _sim("walking", 1)
+    on = process(rec, seed=1)
+    off = process(rec, PipelineParams(check_magnetometer_frame=False), seed=1)
+    np.testing.assert_array_equal(on.angle_deg, off.angle_deg)
+    assert on.summary.magnetometer == "sensor 1 aligned, sensor 2 aligned"
+    assert off.summary.magnetometer == ""
+
+
+def test_swapped_magnetometers_are_dropped_and_the_knee_reads_as_without_them() -> None:
+    """Seated knee extensions, both sensors' readings in AK8963 axes: with the check off t ≥ 10 s
+    read 106.7° (seed 0); dropped 1.4°, as without magnetometer (1.4°)."""
+    rec, t, truth = _sim("knee_extension", 0)
+    swapped = dataclasses.replace(rec, mag1=rec.mag1 @ AK8963.T, mag2=rec.mag2 @ AK8963.T)
+    six_d = dataclasses.replace(rec, mag1=None, mag2=None)
+    on = process(swapped, seed=0)
+    off = process(swapped, PipelineParams(check_magnetometer_frame=False), seed=0)
+    ref = process(six_d, seed=0)
+    assert "inconsistent" in on.summary.magnetometer
+    assert on.summary.magnetometer.endswith("magnetometers ignored")
+    assert _late_rmse(on.angle_deg, t, truth) < _late_rmse(ref.angle_deg, t, truth) + 0.5
+    assert _late_rmse(off.angle_deg, t, truth) > 10.0
+
+
+def test_online_and_batch_drop_the_magnetometers_on_the_same_sample() -> None:
+    rec, _, _ = _sim("walking", 2)
+    swapped = dataclasses.replace(rec, mag2=rec.mag2 @ AK8963.T).slice(0, 900)
+    batch = process(swapped, seed=2)
+    pipe = pipeline_for(swapped, seed=2)
+    online = np.array([pipe.update(swapped.sample(k)).angle_deg for k in range(len(swapped))])
+    np.testing.assert_allclose(online, batch.angle_deg, rtol=0, atol=1e-9)
+    assert pipe.summary().magnetometer == batch.summary.magnetometer
+    assert "magnetometers ignored" in batch.summary.magnetometer
