@@ -69,6 +69,9 @@ from pipeline.timebase import ArrivalClock, bridge_lost_samples, is_bursty, lost
 
 FloatArray = NDArray[np.float64]
 
+#: a magnetometer was found out of its gyroscope's frame on this sample: both are ignored from here
+#: on (``pipeline.mag_frame``; set outside the kernel, whose bits stop at 64)
+EV_MAGS_DROPPED = 128
 #: event bits of a Frame, by name (see pipeline.axis.particle_filter, pipeline.angle, pipeline.kernel)
 EVENT_NAMES: dict[int, str] = {
     1: "axis_reinitialised",
@@ -76,6 +79,7 @@ EVENT_NAMES: dict[int, str] = {
     16: "zero_pose_set",
     32: "sign_or_branch_changed",
     64: "repetition",
+    EV_MAGS_DROPPED: "magnetometers_dropped",
 }
 
 DEFAULT_RATE_HZ = 100.0
@@ -353,6 +357,7 @@ class KneePipeline:
             ]
         mag1, mag2 = sample.mag1, sample.mag2
         check = self._mag_check
+        was_dropped = check is not None and check.dropped
         if check is not None and check.dropped:
             mag1 = mag2 = None
         elif (
@@ -388,6 +393,8 @@ class KneePipeline:
         self._prev_t = t
         self._prev_stamp = sample.t
         self._last_q = (np.array(q1, dtype=np.float64), np.array(q2, dtype=np.float64))
+        if check is not None and check.dropped and not was_dropped:
+            out[0, O_EVENTS] = float(int(out[0, O_EVENTS]) | EV_MAGS_DROPPED)
         return self._frame(out[0], q1, q2)
 
     def set_zero_pose(self) -> float:

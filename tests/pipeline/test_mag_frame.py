@@ -12,6 +12,7 @@ from pipeline import PipelineParams, process
 from pipeline.knee import pipeline_for
 from pipeline.mag_frame import ALIGNED, INCONSISTENT, M_STATUS, UNDECIDED, MagFrameCheck
 from pipeline.recording import Recording
+from pipeline.sim.params import Exercise
 from pipeline.simulate import SimParams, simulate
 
 REPO = Path(__file__).resolve().parents[2]
@@ -65,7 +66,7 @@ def test_the_check_decides_the_same_row_by_row_and_in_blocks(broad: tuple[np.nda
         np.testing.assert_array_equal(np.concatenate([p[n] for p in parts]), whole[n][:800])
 
 
-def _sim(exercise: str, seed: int) -> tuple[Recording, np.ndarray, np.ndarray]:
+def _sim(exercise: Exercise, seed: int) -> tuple[Recording, np.ndarray, np.ndarray]:
     sim = simulate(
         SimParams(exercise=exercise, soft_tissue=True, off_axis_deg=3.0), np.random.default_rng(seed)
     )
@@ -106,7 +107,10 @@ def test_online_and_batch_drop_the_magnetometers_on_the_same_sample() -> None:
     swapped = dataclasses.replace(rec, mag2=rec.mag2 @ AK8963.T).slice(0, 900)
     batch = process(swapped, seed=2)
     pipe = pipeline_for(swapped, seed=2)
-    online = np.array([pipe.update(swapped.sample(k)).angle_deg for k in range(len(swapped))])
+    frames = [pipe.update(swapped.sample(k)) for k in range(len(swapped))]
+    online = np.array([f.angle_deg for f in frames])
     np.testing.assert_allclose(online, batch.angle_deg, rtol=0, atol=1e-9)
+    flagged = [k for k, f in enumerate(frames) if "magnetometers_dropped" in f.events]
+    assert len(flagged) == 1  # the sample on which they were dropped, for the session's event log
     assert pipe.summary().magnetometer == batch.summary.magnetometer
     assert "magnetometers ignored" in batch.summary.magnetometer
