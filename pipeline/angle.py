@@ -804,7 +804,7 @@ def heading_and_branch(
 def angle_step(
     cfg: FloatArray, st: FloatArray, zq: FloatArray, r1: FloatArray, r2: FloatArray,
     j1: FloatArray, j2: FloatArray, g1: FloatArray, g2: FloatArray, dt: float, converged: bool,
-    spread_rad: float, r2c: FloatArray, rz: FloatArray, qtmp: FloatArray, work: FloatArray, j2s: FloatArray,
+    spread_rad: float, r2c: FloatArray, rz: FloatArray, work: FloatArray, j2s: FloatArray,
     delta_prev: float,
 ) -> int:  # fmt: skip
     """Eq. 3.9 + zero pose + flexion sign + gyro fusion; writes st[A_ALPHA] (rad) and st[A_BIAS] (deg).

@@ -100,7 +100,6 @@ def run_block(
     r2 = np.empty((3, 3))
     r2c = np.empty((3, 3))
     rz = np.empty((3, 3))
-    qtmp = np.empty((3, 3))
     work = np.empty((6, 3))
     jrow = np.empty(N_JCOL)
     j2s = np.empty(3)
@@ -181,7 +180,6 @@ def run_block(
             max(asc[S_SPREAD1], asc[S_SPREAD2]),
             r2c,
             rz,
-            qtmp,
             work,
             j2s,
             delta_prev,

@@ -358,7 +358,7 @@ class KneePipeline:
         mag1, mag2 = sample.mag1, sample.mag2
         check = self._mag_check
         was_dropped = check is not None and check.dropped
-        if check is not None and check.dropped:
+        if was_dropped:
             mag1 = mag2 = None
         elif (
             check is not None

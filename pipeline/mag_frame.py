@@ -13,8 +13,9 @@ t ≥ 10 s, against 0.8-1.5° for the same recordings without magnetometer; ``ma
 :class:`MagFrameCheck` scores pairs of unit readings between which the sensor turned at least
 MIN_TURN_DEG: the squared angle between the predicted ΔRᵀ m̂_a and the measured m̂_b, against the
 squared turn of m̂_a itself. Their ratio is 0.05-0.1 for a magnetometer in the gyroscope's frame in
-the simulator and 0.1-0.4 on BROAD's real IMU (all 8 trials, 60-s windows), 0.9-2.4 for the same
-readings in AK8963 axes. Per sensor, causally and once:
+the simulator and 0.1-0.4 on BROAD's real IMU (all 8 trials, three 60-s windows each); the same
+readings in AK8963 axes were dropped in every window, after 3-8 pairs at 1.2-2.3. Per sensor,
+causally and once:
 
 - ``aligned``: ratio ≤ ALIGNED_RATIO after MIN_PAIRS pairs (≤ LATE_RATIO after MAX_PAIRS); the
   readings pass unchanged;

@@ -27,7 +27,7 @@ class Stage:
         self.st, self.zq, _ = angle_stage.new_angle_state()
         self.zq[angle_stage.ZQ1] = Rotation.from_matrix(R1_ZERO).as_quat(scalar_first=True)
         self.zq[angle_stage.ZQ2] = Rotation.from_matrix(R2_ZERO).as_quat(scalar_first=True)
-        self.scratch = [np.empty((3, 3)), np.empty((3, 3)), np.empty((6, 3)), np.empty(3)]
+        self.scratch = [np.empty((3, 3)), np.empty((6, 3)), np.empty(3)]
 
     def step(self, delta_deg: float, *, converged: bool, spread_deg: float = 10.0) -> float:
         """One 10 ms sample with the hinge heading δ now at ``delta_deg``; returns the output, deg."""
@@ -35,11 +35,11 @@ class Stage:
         self.st[angle_stage.A_DELTA_FULL] = math.radians(delta_deg)
         rz = np.empty((3, 3))
         angle_stage.rotz_matrix(self.st[angle_stage.A_DELTA_FULL], rz)
-        r2c, qtmp, work, j2s = self.scratch
+        r2c, work, j2s = self.scratch
         zero = np.zeros(3)
         angle_stage.angle_step(
             self.cfg, self.st, self.zq, R1, R2, J1, J2, zero, zero, 0.01, converged,
-            math.radians(spread_deg), r2c, rz, qtmp, work, j2s, prev,
+            math.radians(spread_deg), r2c, rz, work, j2s, prev,
         )  # fmt: skip
         return math.degrees(self.st[angle_stage.A_ALPHA])
 
