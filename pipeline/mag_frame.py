@@ -11,17 +11,22 @@ t ≥ 10 s, against 0.8-1.5° for the same recordings without magnetometer; ``ma
 ``benchmarks/quick_robustness.py``).
 
 :class:`MagFrameCheck` scores pairs of unit readings between which the sensor turned at least
-MIN_TURN_DEG: the squared angle between the predicted ΔRᵀ m̂_a and the measured m̂_b, against the
-squared turn of m̂_a itself. Their ratio is 0.05-0.1 for a magnetometer in the gyroscope's frame in
-the simulator and 0.1-0.4 on BROAD's real IMU (all 8 trials, three 60-s windows each); the same
-readings in AK8963 axes were dropped in every window, after 3-8 pairs at 1.2-2.3. Per sensor,
-causally and once:
+MIN_TURN_DEG, both taken while it turned slowly (ENDPOINT_RATE): the squared angle between the
+predicted ΔRᵀ m̂_a and the measured m̂_b, against the squared turn of m̂_a itself. On BROAD's real
+IMU (all 8 trials, three 60-s windows each) the ratio is 0.02-0.35 in the gyroscope's frame (21
+windows aligned, 3 undecided, none dropped); the same readings in AK8963 axes, or with x reversed,
+were dropped in 22 of the 24 windows each, most after 3 pairs (the other two windows held 0 and 1
+slow-ended turns). Per sensor, causally and once:
 
-- ``aligned``: ratio ≤ ALIGNED_RATIO after MIN_PAIRS pairs (≤ LATE_RATIO after MAX_PAIRS); the
-  readings pass unchanged;
-- ``inconsistent``: ratio ≥ INCONSISTENT_RATIO after QUICK_PAIRS pairs, or above LATE_RATIO after
-  MAX_PAIRS; from then on both sensors' magnetometers are dropped and the pipeline runs 6D, as it
+- ``aligned``: ratio ≤ ALIGNED_RATIO after MIN_PAIRS pairs, and every other axis-aligned frame
+  (below) fits at least DISTINCT times worse; the readings pass unchanged and the check stops;
+- ``inconsistent``: ratio ≥ INCONSISTENT_RATIO after QUICK_PAIRS pairs, or another axis-aligned
+  frame fitting within FITS_RATIO and DISTINCT times better, or above LATE_RATIO after MAX_PAIRS;
+  from then on both sensors' magnetometers are dropped and the pipeline runs 6D, as it
   would without magnetometer columns.
+
+Until then (``undecided``: turns too few, or about one axis only) the readings pass unchanged and
+the check goes on.
 
 The same ratio is computed for the 23 other axis-aligned frames (the proper rotations of a cube,
 every signed permutation of the axes, one of each pair C, −C, which see the same turns). Where one of
@@ -34,8 +39,8 @@ dropped, 0.8-1.5° at t ≥ 10 s, as without magnetometer. Holding the readings 
 has passed cost aligned magnetometers their first seconds (9D squats 1.1 → 10.4° at t ≥ 10 s on one
 seed; a still thigh never passes).
 
-Hard-iron offsets of an uncalibrated magnetometer (30 µT in the simulator: ratio 0.3) and slow field
-changes are not what this looks for; the orientation filters' disturbance rejection and the hinge's
+Hard-iron offsets of an uncalibrated magnetometer and slow field changes are not what this looks
+for; the orientation filters' disturbance rejection and the hinge's
 own heading check (``pipeline.kernel``) deal with those.
 """
 
@@ -54,13 +59,21 @@ FloatArray = NDArray[np.float64]
 MIN_TURN_DEG = 25.0
 #: ... within this long (s); longer, the anchor moves on (gyroscope bias and a changing field)
 MAX_SPAN_S = 2.0
+#: both readings of a pair are taken while the sensor turns slower than this (rad/s): a reading
+#: late against the gyroscope by τ is then off by at most this·τ (10 ms: 0.9°). At any rate, BROAD's
+#: fast-rotation trial read 0.47 in its gyroscope's frame, barely apart from other frames
+ENDPOINT_RATE = 1.5
 #: a clearly wrong frame is dropped after this many pairs ...
 QUICK_PAIRS = 3
 INCONSISTENT_RATIO = 1.2
 #: ... otherwise the decision waits for this many (1-3 s of walking, 5-15 s of squats)
 MIN_PAIRS = 4
 ALIGNED_RATIO = 0.5
-#: between the two, the decision waits for this many, then takes this ratio as the limit
+#: ... and until the turns so far tell the gyroscope's frame from every other: each of them fits
+#: at least this many times worse (turns about one axis only, a squat's, fit every frame that
+#: shares that axis: an x-reversed magnetometer passed 4 pairs about x on BROAD)
+DISTINCT = 2.0
+#: between the two, this many pairs take this ratio as the limit for dropping them
 MAX_PAIRS = 12
 LATE_RATIO = 0.7
 #: another axis-aligned frame this consistent is named in the status
@@ -231,13 +244,14 @@ def _decide(sc: FloatArray, err: FloatArray, turn: FloatArray, n: int) -> None:
     pairs = sc[n, M_PAIRS]
     if pairs < QUICK_PAIRS:
         return
-    r = math.sqrt(err[n, 0] / turn[n, 0]) if turn[n, 0] > 0.0 else math.inf
-    if r >= INCONSISTENT_RATIO:
+    r = _ratios(err[n], turn[n])
+    other = np.min(r[1:])
+    if r[0] >= INCONSISTENT_RATIO or (other <= FITS_RATIO and other * DISTINCT <= r[0]):
         sc[n, M_STATUS] = INCONSISTENT
-    elif pairs >= MIN_PAIRS and r <= ALIGNED_RATIO:
+    elif pairs >= MIN_PAIRS and r[0] <= ALIGNED_RATIO and other >= DISTINCT * r[0]:
         sc[n, M_STATUS] = ALIGNED
-    elif pairs >= MAX_PAIRS:
-        sc[n, M_STATUS] = ALIGNED if r <= LATE_RATIO else INCONSISTENT
+    elif pairs >= MAX_PAIRS and r[0] > LATE_RATIO:
+        sc[n, M_STATUS] = INCONSISTENT
 
 
 @nb.njit(cache=True)
@@ -265,6 +279,8 @@ def check_block(
                 continue
             for i in range(3):
                 mb[i] = m[i] / norm
+            if g[0] * g[0] + g[1] * g[1] + g[2] * g[2] > ENDPOINT_RATE * ENDPOINT_RATE:
+                continue
             renew = sc[n, M_ANCHORED] == 0.0 or sc[n, M_SPAN] > MAX_SPAN_S
             if not renew:
                 tr = dr[n, 0, 0] + dr[n, 1, 1] + dr[n, 2, 2]
