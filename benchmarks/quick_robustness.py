@@ -11,7 +11,8 @@ adds that many seconds to every timestamp (a file stamped with the Unix time); `
 samples as a host receiving them in packets of that many would (all of a packet within a millisecond,
 at the time its last sample was taken). ``mag_axes`` passes the magnetometer readings of the sensors
 it names ("2": the shank's, "12": both) in the axes of an MPU-9250's AK8963 (x and y swapped, z
-reversed against the gyroscope's; ``pipeline.mag_frame``). ``heel_strike_g`` only
+reversed against the gyroscope's; ``pipeline.mag_frame``); ``mag_offset_ut`` adds a constant offset
+of that many µT to each sensor's readings (the field is 49 µT). ``heel_strike_g`` only
 acts in walking (the other exercises have no foot contacts: their row repeats the soft-tissue one).
 """
 
@@ -27,7 +28,7 @@ from pipeline import KneePipeline, PipelineParams, process
 from pipeline.recording import Recording
 from pipeline.simulate import SimParams, simulate
 
-TRANSFORMS = ("drop", "stamp_jitter", "live", "clock", "burst", "mag_axes")
+TRANSFORMS = ("drop", "stamp_jitter", "live", "clock", "burst", "mag_axes", "mag_offset_ut")
 #: AK8963 readings in MPU-9250 gyroscope axes: (y, x, −z)
 AK8963 = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 
@@ -59,6 +60,13 @@ def perturbed(rec: Recording, c: dict[str, Any], seed: int) -> tuple[Recording, 
         m1 = out.mag1 @ AK8963.T if "1" in c["mag_axes"] else out.mag1
         m2 = out.mag2 @ AK8963.T if "2" in c["mag_axes"] else out.mag2
         out = dataclasses.replace(out, mag1=m1, mag2=m2)
+    if "mag_offset_ut" in c:
+        # a constant offset in each sensor's readings (a magnet in the strap, an uncalibrated hard
+        # iron), in a fixed direction per sensor, |offset| = mag_offset_ut (the field is 49 µT)
+        assert out.mag1 is not None and out.mag2 is not None
+        u = np.array([[-0.7, 0.55, 0.45], [0.85, -0.35, 0.4]])
+        u = c["mag_offset_ut"] * u / np.linalg.norm(u, axis=1, keepdims=True)
+        out = dataclasses.replace(out, mag1=out.mag1 + u[0], mag2=out.mag2 + u[1])
     return out, keep
 
 
@@ -97,6 +105,7 @@ cases: list[dict[str, Any]] = [
     dict(burst=2, rate_hz=40.0, live=True),
     dict(mag_axes="2", soft_tissue=True, off_axis_deg=3.0),
     dict(mag_axes="12", soft_tissue=True, off_axis_deg=3.0),
+    dict(mag_offset_ut=30.0, soft_tissue=True, off_axis_deg=3.0),
 ]
 ex: Any = sys.argv[1] if len(sys.argv) > 1 else "walking"
 for c in cases:

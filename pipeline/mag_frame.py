@@ -13,17 +13,19 @@ t ≥ 10 s, against 0.8-1.5° for the same recordings without magnetometer; ``ma
 :class:`MagFrameCheck` scores pairs of unit readings between which the sensor turned at least
 MIN_TURN_DEG, both taken while it turned slowly (ENDPOINT_RATE): the squared angle between the
 predicted ΔRᵀ m̂_a and the measured m̂_b, against the squared turn of m̂_a itself. On BROAD's real
-IMU (all 8 trials, three 60-s windows each) the ratio is 0.02-0.35 in the gyroscope's frame (21
-windows aligned, 3 undecided, none dropped); the same readings in AK8963 axes, or with x reversed,
-were dropped in 22 of the 24 windows each, most after 3 pairs (the other two windows held 0 and 1
-slow-ended turns). Per sensor, causally and once:
+IMU (all 8 trials, three 60-s windows each) the ratio is 0.02-0.38 in the gyroscope's frame: 20
+windows pass, 2 stay undecided (0 and 1 slow-ended turns), and 2 of the trial with a magnet attached
+to the IMU are dropped for its offset (below). The same readings in AK8963 axes, or with x
+reversed, were dropped in 22 of the 24 windows each, most after 3 pairs. Per sensor, causally and
+once:
 
-- ``aligned``: ratio ≤ ALIGNED_RATIO after MIN_PAIRS pairs, and every other axis-aligned frame
-  (below) fits at least DISTINCT times worse; the readings pass unchanged and the check stops;
+- ``aligned``: ratio ≤ ALIGNED_RATIO after MIN_PAIRS pairs, every other axis-aligned frame (below)
+  fits at least DISTINCT times worse, and the turns have pinned a constant offset in two directions
+  and found none; the readings pass unchanged and the check stops;
 - ``inconsistent``: ratio ≥ INCONSISTENT_RATIO after QUICK_PAIRS pairs, or another axis-aligned
-  frame fitting within FITS_RATIO and DISTINCT times better, or above LATE_RATIO after MAX_PAIRS;
-  from then on both sensors' magnetometers are dropped and the pipeline runs 6D, as it
-  would without magnetometer columns.
+  frame fitting within FITS_RATIO and DISTINCT times better, or a constant offset (below), or above
+  LATE_RATIO after MAX_PAIRS; from then on both sensors' magnetometers are dropped and the
+  pipeline runs 6D, as it would without magnetometer columns.
 
 Until then (``undecided``: turns too few, or about one axis only) the readings pass unchanged and
 the check goes on.
@@ -39,9 +41,15 @@ dropped, 0.8-1.5° at t ≥ 10 s, as without magnetometer. Holding the readings 
 has passed cost aligned magnetometers their first seconds (9D squats 1.1 → 10.4° at t ≥ 10 s on one
 seed; a still thigh never passes).
 
-Hard-iron offsets of an uncalibrated magnetometer and slow field changes are not what this looks
-for; the orientation filters' disturbance rejection and the hinge's
-own heading check (``pipeline.kernel``) deal with those.
+The same pairs also fit a constant offset b in the readings (a magnet in the strap, iron near the
+sensor, an uncalibrated hard iron): m_b − ΔRᵀ m_a = (I − ΔRᵀ) b, linear in b, pinned in the
+directions the turns so far span. An offset of HARD_IRON_SHARE of the field or more drops the
+magnetometers as well. Simulated seated extensions with 27-29 µT offsets on both sensors (49 µT
+field, soft tissue, seeds 0-1) read 91° and 154° at t ≥ 10 s before, 1.5° and 0.9° after; on
+BROAD only the trial with a magnet attached 3 cm from the IMU shows one (31 % of the field over the
+whole trial; 3-12 % in the others). Slow changes of the field are not what this looks for: the
+orientation filters' disturbance rejection and the hinge's own heading check (``pipeline.kernel``)
+deal with those.
 """
 
 from __future__ import annotations
@@ -78,6 +86,12 @@ MAX_PAIRS = 12
 LATE_RATIO = 0.7
 #: another axis-aligned frame this consistent is named in the status
 FITS_RATIO = 0.4
+#: a constant offset in the readings (an uncalibrated hard iron, a magnet in the strap) fits
+#: m_b − ΔRᵀ m_a = (I − ΔRᵀ) b; in the directions the turns so far pin (eigenvalues of
+#: Σ (I − ΔRᵀ)ᵀ(I − ΔRᵀ) at least HARD_IRON_INFO: 25° turns add 0.19 in their plane), an offset of
+#: HARD_IRON_SHARE of the field or more drops the magnetometers; passing needs two pinned directions
+HARD_IRON_INFO = 0.4
+HARD_IRON_SHARE = 0.25
 
 UNDECIDED = 0
 ALIGNED = 1
@@ -119,6 +133,9 @@ class MagFrameCheck:
         dr: (2, 3, 3) body rotation since the anchor reading, R_anchor_now.
         anchor: (2, 3) the anchor's unit reading (magnetometer frame).
         err, turn: (2, N_CANDIDATES) Σ squared prediction error / Σ squared predicted turn, rad².
+        raw: (2, 3) the anchor reading as measured (reading units).
+        hi: (2, 4, 4) the offset fit's normal equations: [:3, :3] Σ MᵀM, [:3, 3] Σ Mᵀd with
+            M = I − ΔRᵀ, d = m_b − ΔRᵀ m_a; [3, 0] Σ |m_b|, [3, 1] the number of pairs.
     """
 
     def __init__(self) -> None:
@@ -127,6 +144,8 @@ class MagFrameCheck:
         self.anchor = np.zeros((2, 3))
         self.err = np.zeros((2, N_CANDIDATES))
         self.turn = np.zeros((2, N_CANDIDATES))
+        self.raw = np.zeros((2, 3))
+        self.hi = np.zeros((2, 4, 4))
 
     @property
     def dropped(self) -> bool:
@@ -154,7 +173,7 @@ class MagFrameCheck:
         out1 = np.ascontiguousarray(mag[0], dtype=np.float64).copy()
         out2 = np.ascontiguousarray(mag[1], dtype=np.float64).copy()
         check_block(
-            self.sc, self.dr, self.anchor, self.err, self.turn, CANDIDATES,
+            self.sc, self.dr, self.anchor, self.err, self.turn, self.raw, self.hi, CANDIDATES,
             np.ascontiguousarray(gyr[0], dtype=np.float64), np.ascontiguousarray(gyr[1], dtype=np.float64),
             np.ascontiguousarray(dt, dtype=np.float64), out1, out2,
         )  # fmt: skip
@@ -169,9 +188,15 @@ class MagFrameCheck:
             if code == INCONSISTENT:
                 r = _ratios(self.err[n], self.turn[n])
                 best = int(np.argmin(r))
-                if best != 0 and r[best] <= FITS_RATIO:
+                offset = hard_iron_share(self.hi[n])
+                if best != 0 and r[best] <= FITS_RATIO:  # (an offset fitted in the wrong frame means nothing)
                     axes = _axes_text(CANDIDATES[best])
                     text += f" (its readings fit the gyroscope's x, y, z as its {axes}, up to sign)"
+                elif offset >= HARD_IRON_SHARE:
+                    text += (
+                        f" (its readings carry a constant offset of {100 * offset:.0f} % of the field:"
+                        " a magnet or iron near it, or an uncalibrated magnetometer)"
+                    )
             parts.append(text)
         if self.dropped:
             parts.append("magnetometers ignored")
@@ -231,6 +256,17 @@ def _score_pair(
 
 
 @nb.njit(cache=True)
+def _add_offset_pair(dr: FloatArray, ma: FloatArray, mb: FloatArray, hi: FloatArray) -> None:
+    """Add one pair of readings (3,) to the offset fit: M = I − ΔRᵀ, d = m_b − ΔRᵀ m_a."""
+    m = np.eye(3) - dr.T
+    d = mb - dr.T @ ma
+    hi[:3, :3] += m.T @ m
+    hi[:3, 3] += m.T @ d
+    hi[3, 0] += math.sqrt(mb[0] * mb[0] + mb[1] * mb[1] + mb[2] * mb[2])
+    hi[3, 1] += 1.0
+
+
+@nb.njit(cache=True)
 def _ratios(err: FloatArray, turn: FloatArray) -> FloatArray:
     r = np.empty(err.shape[0])
     for k in range(err.shape[0]):
@@ -239,16 +275,41 @@ def _ratios(err: FloatArray, turn: FloatArray) -> FloatArray:
 
 
 @nb.njit(cache=True)
-def _decide(sc: FloatArray, err: FloatArray, turn: FloatArray, n: int) -> None:
+def hard_iron_share(hi: FloatArray) -> float:
+    """The fitted constant offset b of one sensor's readings, in the directions the turns so far pin
+    (eigenvalues of Σ MᵀM at least HARD_IRON_INFO; turns about one axis never pin b along it, and
+    there a constant offset acts as a steady field, harmless to a relative heading), as a share of the
+    mean reading. 0 before any direction is pinned. hi: (4, 4), see :class:`MagFrameCheck`."""
+    if hi[3, 1] <= 0.0:
+        return 0.0
+    lam, vec = np.linalg.eigh(hi[:3, :3])
+    b = np.zeros(3)
+    for k in range(3):
+        if lam[k] >= HARD_IRON_INFO:
+            c = (vec[0, k] * hi[0, 3] + vec[1, k] * hi[1, 3] + vec[2, k] * hi[2, 3]) / lam[k]
+            for i in range(3):
+                b[i] += c * vec[i, k]
+    field = hi[3, 0] / hi[3, 1]
+    return float(math.sqrt(b[0] * b[0] + b[1] * b[1] + b[2] * b[2]) / max(field, 1e-12))
+
+
+@nb.njit(cache=True)
+def _decide(sc: FloatArray, err: FloatArray, turn: FloatArray, hi: FloatArray, n: int) -> None:
     """Settle sensor n's status (see the module docstring)."""
     pairs = sc[n, M_PAIRS]
     if pairs < QUICK_PAIRS:
         return
     r = _ratios(err[n], turn[n])
     other = np.min(r[1:])
-    if r[0] >= INCONSISTENT_RATIO or (other <= FITS_RATIO and other * DISTINCT <= r[0]):
+    pinned = np.linalg.eigvalsh(hi[n, :3, :3])[1] >= HARD_IRON_INFO  # two directions of b
+    offset = hard_iron_share(hi[n])
+    if (
+        r[0] >= INCONSISTENT_RATIO
+        or (other <= FITS_RATIO and other * DISTINCT <= r[0])
+        or offset >= HARD_IRON_SHARE
+    ):
         sc[n, M_STATUS] = INCONSISTENT
-    elif pairs >= MIN_PAIRS and r[0] <= ALIGNED_RATIO and other >= DISTINCT * r[0]:
+    elif pairs >= MIN_PAIRS and pinned and r[0] <= ALIGNED_RATIO and other >= DISTINCT * r[0]:
         sc[n, M_STATUS] = ALIGNED
     elif pairs >= MAX_PAIRS and r[0] > LATE_RATIO:
         sc[n, M_STATUS] = INCONSISTENT
@@ -257,7 +318,8 @@ def _decide(sc: FloatArray, err: FloatArray, turn: FloatArray, n: int) -> None:
 @nb.njit(cache=True)
 def check_block(
     sc: FloatArray, dr: FloatArray, anchor: FloatArray, err: FloatArray, turn: FloatArray,
-    cands: FloatArray, g1: FloatArray, g2: FloatArray, dt: FloatArray, m1: FloatArray, m2: FloatArray,
+    raw: FloatArray, hi: FloatArray, cands: FloatArray, g1: FloatArray, g2: FloatArray, dt: FloatArray,
+    m1: FloatArray, m2: FloatArray,
 ) -> None:  # fmt: skip
     """Run the check over rows (see :class:`MagFrameCheck`); blanks m1, m2 (N, 3) in place from the
     row on which a sensor is found inconsistent."""
@@ -287,11 +349,13 @@ def check_block(
                 turned = math.degrees(math.acos(min(1.0, max(-1.0, 0.5 * (tr - 1.0)))))
                 if turned >= MIN_TURN_DEG:
                     _score_pair(dr[n], anchor[n], mb, cands, err[n], turn[n])
+                    _add_offset_pair(dr[n], raw[n], m, hi[n])
                     sc[n, M_PAIRS] += 1.0
-                    _decide(sc, err, turn, n)
+                    _decide(sc, err, turn, hi, n)
                     renew = True
             if renew:
                 anchor[n, :] = mb
+                raw[n, :] = m
                 dr[n, :, :] = np.eye(3)
                 sc[n, M_ANCHORED] = 1.0
                 sc[n, M_SPAN] = 0.0

@@ -123,3 +123,28 @@ def test_online_and_batch_drop_the_magnetometers_on_the_same_sample() -> None:
     assert len(flagged) == 1  # the sample on which they were dropped, for the session's event log
     assert pipe.summary().magnetometer == batch.summary.magnetometer
     assert "magnetometers ignored" in batch.summary.magnetometer
+
+
+def test_real_readings_with_a_constant_offset_are_dropped(broad: tuple[np.ndarray, ...]) -> None:
+    """A magnet in the strap or an uncalibrated hard iron: 15 µT (about a third of BROAD's 44 µT)."""
+    gyr, mag, dt = broad
+    check = MagFrameCheck()
+    check.apply((gyr, gyr), (mag, mag + np.array([12.0, -8.0, 5.0])), dt)
+    assert check.sc[1, M_STATUS] == INCONSISTENT
+    assert "constant offset" in check.status()
+
+
+def test_a_constant_offset_is_dropped_and_the_knee_reads_as_without_magnetometers() -> None:
+    """Seated knee extensions, both sensors' readings offset by 27-29 µT (49 µT field): with the check
+    off t ≥ 10 s read 91.1° (seed 0); dropped 1.5°, as without magnetometer (1.4°)."""
+    rec, t, truth = _sim("knee_extension", 0)
+    assert rec.mag1 is not None and rec.mag2 is not None
+    offset = dataclasses.replace(
+        rec, mag1=rec.mag1 + np.array([-20.0, 15.0, 10.0]), mag2=rec.mag2 + np.array([25.0, -10.0, 12.0])
+    )
+    on = process(offset, seed=0)
+    off = process(offset, PipelineParams(check_magnetometer_frame=False), seed=0)
+    ref = process(dataclasses.replace(rec, mag1=None, mag2=None), seed=0)
+    assert "constant offset" in on.summary.magnetometer
+    assert _late_rmse(on.angle_deg, t, truth) < _late_rmse(ref.angle_deg, t, truth) + 0.5
+    assert _late_rmse(off.angle_deg, t, truth) > 10.0
