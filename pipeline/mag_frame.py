@@ -194,7 +194,7 @@ class MagFrameCheck:
                     text += f" (its readings fit the gyroscope's x, y, z as its {axes}, up to sign)"
                 elif offset >= HARD_IRON_SHARE:
                     text += (
-                        f" (its readings carry a constant offset of {100 * offset:.0f} % of the field:"
+                        f" (its readings fit a constant offset of {100 * offset:.0f} % of the field:"
                         " a magnet or iron near it, or an uncalibrated magnetometer)"
                     )
             parts.append(text)
