@@ -150,7 +150,7 @@ class MagFrameCheck:
     @property
     def dropped(self) -> bool:
         """A sensor was found inconsistent: both magnetometers are dropped from then on."""
-        return bool(self.sc[0, M_STATUS] == INCONSISTENT or self.sc[1, M_STATUS] == INCONSISTENT)
+        return _dropped(self.sc)
 
     @property
     def aligned(self) -> bool:
@@ -316,6 +316,12 @@ def _decide(sc: FloatArray, err: FloatArray, turn: FloatArray, hi: FloatArray, n
 
 
 @nb.njit(cache=True)
+def _dropped(sc: FloatArray) -> bool:
+    """Either sensor found inconsistent: both magnetometers are dropped."""
+    return bool(sc[0, M_STATUS] == INCONSISTENT or sc[1, M_STATUS] == INCONSISTENT)
+
+
+@nb.njit(cache=True)
 def check_block(
     sc: FloatArray, dr: FloatArray, anchor: FloatArray, err: FloatArray, turn: FloatArray,
     raw: FloatArray, hi: FloatArray, cands: FloatArray, g1: FloatArray, g2: FloatArray, dt: FloatArray,
@@ -325,7 +331,7 @@ def check_block(
     row on which a sensor is found inconsistent."""
     mb = np.empty(3)
     for k in range(dt.shape[0]):
-        dropped = sc[0, M_STATUS] == INCONSISTENT or sc[1, M_STATUS] == INCONSISTENT
+        dropped = _dropped(sc)
         for n in range(2):
             if dropped or sc[n, M_STATUS] != UNDECIDED:
                 continue
@@ -359,6 +365,6 @@ def check_block(
                 dr[n, :, :] = np.eye(3)
                 sc[n, M_ANCHORED] = 1.0
                 sc[n, M_SPAN] = 0.0
-        if sc[0, M_STATUS] == INCONSISTENT or sc[1, M_STATUS] == INCONSISTENT:
+        if _dropped(sc):
             m1[k, :] = math.nan
             m2[k, :] = math.nan
