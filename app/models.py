@@ -16,7 +16,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict
 from pydantic import Field as PydField
-from sqlalchemy import JSON, Column, DateTime, LargeBinary, UniqueConstraint
+from sqlalchemy import JSON, Column, DateTime, LargeBinary, Text, UniqueConstraint
 from sqlmodel import Field, SQLModel
 
 Exercise = Literal["walking", "squats", "knee-extension", "free"]
@@ -238,6 +238,9 @@ class KneeSession(SQLModel, table=True):
     j2: list[float] | None = Field(default=None, sa_column=Column(JSON))
     axis_spread_deg: float | None = None
     reinitialisations: int | None = None
+    # the pipeline's notes on the sensors, one per line: "magnetometers: ..." (pipeline.mag_frame's
+    # decision), "gyro offsets: ..." (pipeline.gyro_offset); NULL when it had none, or before it ended
+    sensor_notes: str | None = Field(default=None, sa_type=Text)
 
 
 class SampleChunk(SQLModel, table=True):
@@ -362,6 +365,11 @@ class SessionPublic(BaseModel):
     j2: list[float] | None
     axis_spread_deg: float | None
     reinitialisations: int | None
+    sensor_notes: str | None = PydField(
+        default=None,
+        description="Once ended: the pipeline's notes on the sensors, one per line ('magnetometers: ...',"
+        " 'gyro offsets: ...'); null when it had none.",
+    )
     live: dict[str, Any] | None = PydField(
         default=None, description="While running: the latest frame's values and the source counters."
     )

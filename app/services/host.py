@@ -68,6 +68,17 @@ def _finite_or_none(x: Any) -> Any:
     return x
 
 
+def sensor_notes(summary: Any) -> str | None:
+    """The summary's notes on the sensors, one line each ("magnetometers: ...", "gyro offsets: ..."),
+    or None when it has none."""
+    lines = [
+        f"{label}: {text}"
+        for label, text in (("magnetometers", summary.magnetometer), ("gyro offsets", summary.gyro_offset))
+        if text
+    ]
+    return "\n".join(lines) or None
+
+
 def summary_fields(summary: Any) -> dict[str, Any]:
     """``pipeline.Summary`` as the session columns it fills (NaN → None, arrays → lists)."""
     return {
@@ -83,6 +94,7 @@ def summary_fields(summary: Any) -> dict[str, Any]:
         "j2": [float(x) for x in np.asarray(summary.j2)],
         "axis_spread_deg": _finite_or_none(float(summary.axis_spread_deg)),
         "reinitialisations": int(summary.reinitialisations),
+        "sensor_notes": sensor_notes(summary),
     }
 
 

@@ -540,6 +540,14 @@ function fillSummary(s) {
     el("dt", { text: "duration" }),
     el("dd", { text: s.duration_s ? `${fmt(s.duration_s, 1)} s` : "–" }),
   );
+  // the pipeline's notes on the sensors ("magnetometers: ...", "gyro offsets: ..."), one line each
+  const notes = (s.sensor_notes || "").split("\n").filter((line) => line);
+  if (notes.length) {
+    $("#axis-final").append(
+      el("dt", { text: "sensor notes" }),
+      el("dd", { class: "sensor-notes", "data-testid": "sensor-notes" }, ...notes.map((line) => el("div", { text: line }))),
+    );
+  }
 }
 
 function setStatus(status) {

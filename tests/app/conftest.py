@@ -94,10 +94,13 @@ def anon(settings: Settings) -> Iterator[TestClient]:
         yield c
 
 
-def small_recording(seconds: float = 4.0, *, seed: int = 0, magnetometer: bool = True) -> Recording:
-    """A simulated squat recording, sensor values rounded to 4 decimals like a real sensor log."""
+def small_recording(
+    seconds: float = 4.0, *, seed: int = 0, magnetometer: bool = True, exercise: str = "squats"
+) -> Recording:
+    """A simulated recording (squats by default), sensor values rounded to 4 decimals like a real sensor
+    log."""
     sim = simulate(
-        SimParams(exercise="squats", duration_s=seconds, magnetometer=magnetometer),
+        SimParams(exercise=exercise, duration_s=seconds, magnetometer=magnetometer),  # type: ignore[arg-type]
         np.random.default_rng(seed),
     )
     rec = sim.recording

@@ -91,6 +91,45 @@ def test_upgrade_downgrade_upgrade_keeps_every_row(tmp_path: Path) -> None:
     assert placement == ["", ""]  # the re-added column is filled with its default
 
 
+def _session_columns(url: str) -> set[str]:
+    engine = create_engine(url)
+    cols = {c["name"] for c in inspect(engine).get_columns("sessions")}
+    engine.dispose()
+    return cols
+
+
+def test_sensor_notes_migration_adds_and_drops_the_column(tmp_path: Path) -> None:
+    """0004: existing sessions get ``sensor_notes`` NULL; the downgrade drops it and keeps every row."""
+    url = f"sqlite:///{tmp_path / 'k.db'}"
+    cfg = alembic_config(url)
+    command.upgrade(cfg, "0003")
+    assert "sensor_notes" not in _session_columns(url)
+    _populate(url)
+    before = _counts(url)
+    command.upgrade(cfg, "0004")
+    assert "sensor_notes" in _session_columns(url)
+    assert _counts(url) == before
+    engine = create_engine(url)
+    with engine.begin() as c:
+        notes = c.execute(text("SELECT sensor_notes FROM sessions ORDER BY id")).scalars().all()
+        assert notes == [None, None]
+        c.execute(
+            text("UPDATE sessions SET sensor_notes = :n WHERE id = 1"),
+            {"n": "magnetometers: x\ngyro offsets: y"},
+        )
+    engine.dispose()
+    command.downgrade(cfg, "0003")
+    assert "sensor_notes" not in _session_columns(url)
+    assert _counts(url) == before
+    engine = create_engine(url)
+    with engine.connect() as c:
+        assert c.execute(text("PRAGMA foreign_key_check")).all() == []
+    engine.dispose()
+    command.upgrade(cfg, "head")
+    assert "sensor_notes" in _session_columns(url)
+    assert _counts(url) == before
+
+
 def test_no_drift_between_models_and_migrations(tmp_path: Path) -> None:
     url = f"sqlite:///{tmp_path / 'k.db'}"
     upgrade_to_head(url)

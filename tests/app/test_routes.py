@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import time
 from pathlib import Path
@@ -136,9 +137,34 @@ def test_upload_then_export_reproduces_the_samples_exactly(client: TestClient, s
 def test_upload_6d_recording_exports_6d(client: TestClient) -> None:
     data = _csv_bytes(seconds=3.0, seed=2, magnetometer=False)
     sid = client.post("/api/recordings", files={"file": ("a.csv", data)}).json()["id"]
-    assert _wait_status(client, sid, {"completed", "failed"})["status"] == "completed"
+    done = _wait_status(client, sid, {"completed", "failed"})
+    assert done["status"] == "completed"
+    assert "sensor_notes" in done and done["sensor_notes"] is None  # no magnetometer, no gyroscope offset
     header = client.get(f"/api/sessions/{sid}/export.csv").text.splitlines()[0].split(",")
     assert "mag1_x" not in header and header[-2:] == ["angle_deg", "axis_spread_deg"]
+
+
+def test_session_stores_the_pipelines_sensor_notes(client: TestClient) -> None:
+    """Sensor 2's magnetometer in the AK8963's axes (x, y swapped, z reversed): the ended session says the
+    magnetometers were ignored, in the REST row and the JSON export (8 s of walking decides it)."""
+    rec = small_recording(seconds=8.0, seed=0, exercise="walking")
+    assert rec.mag2 is not None
+    swapped = dataclasses.replace(
+        rec, mag2=np.column_stack([rec.mag2[:, 1], rec.mag2[:, 0], -rec.mag2[:, 2]])
+    )
+    buf = io.StringIO()
+    write_csv(swapped, buf)
+    r = client.post("/api/recordings", files={"file": ("walk.csv", buf.getvalue().encode())})
+    assert r.status_code == 201, r.text
+    sid = r.json()["id"]
+    done = _wait_status(client, sid, {"completed", "failed"})
+    assert done["status"] == "completed", done["failure_reason"]
+    notes = done["sensor_notes"].split("\n")
+    assert notes[0].startswith("magnetometers: ") and "sensor 2 inconsistent" in notes[0], notes
+    assert notes[0].endswith("magnetometers ignored"), notes
+    assert all(n.startswith(("magnetometers: ", "gyro offsets: ")) for n in notes), notes
+    exported = client.get(f"/api/sessions/{sid}/export.json").json()["session"]
+    assert exported["sensor_notes"] == done["sensor_notes"]
 
 
 def test_bad_upload_names_row_and_column_and_stores_nothing(client: TestClient, settings: Settings) -> None:
