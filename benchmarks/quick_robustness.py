@@ -12,7 +12,9 @@ samples as a host receiving them in packets of that many would (all of a packet 
 at the time its last sample was taken). ``mag_axes`` passes the magnetometer readings of the sensors
 it names ("2": the shank's, "12": both) in the axes of an MPU-9250's AK8963 (x and y swapped, z
 reversed against the gyroscope's; ``pipeline.mag_frame``); ``mag_offset_ut`` adds a constant offset
-of that many µT to each sensor's readings (the field is 49 µT). ``heel_strike_g`` only
+of that many µT to each sensor's readings (the field is 49 µT). ``gyro_bias_rad_s=0.05`` gives each
+gyroscope axis a constant offset of std 2.9°/s (uncalibrated consumer gyroscopes; the simulator's
+default is 0.57°/s; ``pipeline.gyro_offset``). ``heel_strike_g`` only
 acts in walking (the other exercises have no foot contacts: their row repeats the soft-tissue one).
 """
 
@@ -106,6 +108,8 @@ cases: list[dict[str, Any]] = [
     dict(mag_axes="2", soft_tissue=True, off_axis_deg=3.0),
     dict(mag_axes="12", soft_tissue=True, off_axis_deg=3.0),
     dict(mag_offset_ut=30.0, soft_tissue=True, off_axis_deg=3.0),
+    dict(gyro_bias_rad_s=0.05, soft_tissue=True, off_axis_deg=3.0),
+    dict(gyro_bias_rad_s=0.05, soft_tissue=True, off_axis_deg=3.0, magnetometer=False),
 ]
 ex: Any = sys.argv[1] if len(sys.argv) > 1 else "walking"
 for c in cases:

@@ -38,6 +38,7 @@ from pipeline.axis.particle_filter import (
     AxisState,
     initialise,
 )
+from pipeline.gyro_offset import WIDE_LIMIT_DEG_S, StillSecondOffsets
 from pipeline.kernel import (
     N_OUT,
     O_ANGLE,
@@ -126,6 +127,9 @@ class PipelineParams:
         auto_zero_pose: take the zero pose (0°) from the first still period at the start.
         check_magnetometer_frame: test whether each magnetometer's readings turn with its
             gyroscope, and drop both magnetometers from where one does not (``pipeline.mag_frame``).
+        check_gyro_offset: measure each gyroscope's offset in the first still second and let the
+            filter of a sensor whose offset is beyond the filters' own ±2°/s bias estimate estimate a
+            larger one (``pipeline.gyro_offset``).
     """
 
     orientation: str = DEFAULT_FILTER
@@ -137,6 +141,7 @@ class PipelineParams:
     zero_pose_window_s: float = 1.0
     auto_zero_pose: bool = True
     check_magnetometer_frame: bool = True
+    check_gyro_offset: bool = True
     axis: AxisParams = field(default_factory=AxisParams)
     angle: AngleParams = field(default_factory=AngleParams)
     rom: RomParams = field(default_factory=RomParams)
@@ -240,6 +245,8 @@ class Summary:
     mh_acceptance: float = math.nan
     # what pipeline.mag_frame decided about the magnetometers ("" without any)
     magnetometer: str = ""
+    # gyroscope offsets beyond the filters' own bias limit (pipeline.gyro_offset; "" if none)
+    gyro_offset: str = ""
 
     def lines(self) -> list[str]:
         """A one-screen human summary."""
@@ -249,20 +256,25 @@ class Summary:
 
         reps = ", ".join(f"{r:.0f}" for r in self.rep_rom_deg[:12])
         more = " …" if len(self.rep_rom_deg) > 12 else ""
-        return [
-            f"samples           {self.n_samples} over {self.duration_s:.1f} s",
-            f"range of motion   {self.rom_min_deg:.1f} .. {self.rom_max_deg:.1f} deg "
-            f"(range {self.rom_range_deg:.1f} deg)",
-            f"repetitions       {self.reps}" + (f"  ROM per rep: {reps}{more} deg" if reps else ""),
-            f"zero-pose bias    {self.zero_pose_bias_deg:+.2f} deg",
-            f"knee axis j1      {vec(self.j1)} (sensor 1 / thigh frame)",
-            f"knee axis j2      {vec(self.j2)} (sensor 2 / shank frame)",
-            f"axis spread       {self.axis_spread_deg:.2f} deg, re-initialisations {self.reinitialisations}",
-            f"particle filter   {self.resamples} resamplings, {self.refinement_moves} refinement moves "
-            f"({self.escape_moves} escapes, {self.relative_moves} to the relative-orientation fit), "
-            "MH acceptance "
-            + (f"{100.0 * self.mh_acceptance:.0f}%" if math.isfinite(self.mh_acceptance) else "-"),
-        ] + ([f"magnetometers     {self.magnetometer}"] if self.magnetometer else [])
+        return (
+            [
+                f"samples           {self.n_samples} over {self.duration_s:.1f} s",
+                f"range of motion   {self.rom_min_deg:.1f} .. {self.rom_max_deg:.1f} deg "
+                f"(range {self.rom_range_deg:.1f} deg)",
+                f"repetitions       {self.reps}" + (f"  ROM per rep: {reps}{more} deg" if reps else ""),
+                f"zero-pose bias    {self.zero_pose_bias_deg:+.2f} deg",
+                f"knee axis j1      {vec(self.j1)} (sensor 1 / thigh frame)",
+                f"knee axis j2      {vec(self.j2)} (sensor 2 / shank frame)",
+                f"axis spread       {self.axis_spread_deg:.2f} deg, "
+                f"re-initialisations {self.reinitialisations}",
+                f"particle filter   {self.resamples} resamplings, {self.refinement_moves} refinement moves "
+                f"({self.escape_moves} escapes, {self.relative_moves} to the relative-orientation fit), "
+                "MH acceptance "
+                + (f"{100.0 * self.mh_acceptance:.0f}%" if math.isfinite(self.mh_acceptance) else "-"),
+            ]
+            + ([f"magnetometers     {self.magnetometer}"] if self.magnetometer else [])
+            + ([f"gyro offsets      {self.gyro_offset}"] if self.gyro_offset else [])
+        )
 
 
 @dataclass(frozen=True)
@@ -333,6 +345,13 @@ class KneePipeline:
         # does each magnetometer turn with its gyroscope (None: not checked), and was any reading seen
         self._mag_check = MagFrameCheck() if self.params.check_magnetometer_frame else None
         self._mag_seen = False
+        # each gyroscope's offset in the first still second (None: not checked)
+        ang = self.params.angle_params()
+        self._gyro_off = (
+            StillSecondOffsets(ang.zero_pose_window_s, ang.still_gyro_rad_s, ang.still_acc_m_s2)
+            if self.params.check_gyro_offset
+            else None
+        )
 
     # --- the online API ---------------------------------------------------------------------------
     def update(self, sample: Sample) -> Frame:
@@ -393,6 +412,11 @@ class KneePipeline:
         self._prev_t = t
         self._prev_stamp = sample.t
         self._last_q = (np.array(q1, dtype=np.float64), np.array(q2, dtype=np.float64))
+        off = self._gyro_off
+        if off is not None and not off.decided:
+            acc = (np.asarray(sample.acc1, dtype=np.float64), np.asarray(sample.acc2, dtype=np.float64))
+            if off.observe(np.array([t]), gyr[0][None], gyr[1][None], acc[0][None], acc[1][None]) is not None:
+                self._widen_gyro_bias()
         if check is not None and check.dropped and not was_dropped:
             out[0, O_EVENTS] = float(int(out[0, O_EVENTS]) | EV_MAGS_DROPPED)
         return self._frame(out[0], q1, q2)
@@ -447,6 +471,7 @@ class KneePipeline:
             relative_moves=int(sc[S_ORI_MOVES]),
             mh_acceptance=float(sc[S_MH_ACCEPTED] / sc[S_MH_TRIED]) if sc[S_MH_TRIED] > 0 else math.nan,
             magnetometer=self._mag_check.status() if self._mag_seen and self._mag_check else "",
+            gyro_offset=self._gyro_off.status() if self._gyro_off is not None else "",
         )
 
     # --- internals --------------------------------------------------------------------------------
@@ -475,7 +500,17 @@ class KneePipeline:
         if abs(rate / self.rate_hz - 1.0) > RATE_TOLERANCE:
             self.rate_hz = rate
             self._filters = self._make_filters()
+            self._widen_gyro_bias()  # (if the offsets were measured already)
             note_gap(self._kst)
+
+    def _widen_gyro_bias(self) -> None:
+        """Let the filter of each sensor whose first-still-second offset is beyond the filters' own
+        bias limit estimate a larger bias, starting from that offset (``pipeline.gyro_offset``)."""
+        off = self._gyro_off
+        if off is None or off.mean is None:
+            return
+        for k in off.beyond():
+            self._filters[k].widen_bias(off.mean[k], WIDE_LIMIT_DEG_S)
 
     def _known_period(self) -> float:
         """The sample period (s) once the rate is known; infinite while it is still measured (no
@@ -485,6 +520,8 @@ class KneePipeline:
     def _restart_orientation(self) -> None:
         for f in self._filters:
             f.reset()
+        if self._gyro_off is not None:
+            self._gyro_off.break_run()
         if self._mag_check is not None:
             self._mag_check.restart()
         note_gap(self._kst)
@@ -591,6 +628,16 @@ class KneePipeline:
             first = self._process_times(rec.slice(0, cut), t[:cut])
             second = self._process_times(rec.slice(cut, n), t[cut:])
             return _concat([first, second])
+        off = self._gyro_off
+        widen = False
+        if off is not None and not off.decided:
+            k = off.observe(t, rec.gyr1, rec.gyr2, rec.acc1, rec.acc2)
+            if k is not None and k < n - 1:  # the filters change after row k, as online
+                first = self._process_times(rec.slice(0, k + 1), t[: k + 1])
+                self._widen_gyro_bias()
+                second = self._process_times(rec.slice(k + 1, n), t[k + 1 :])
+                return _concat([first, second])
+            widen = k is not None
         dt_o = np.minimum(dt, MAX_GAP_S)
         period = self._known_period()
         b1 = bridge_lost_samples(rec.gyr1, dt, self._prev_gyr[0], period, MAX_GAP_S)
@@ -611,6 +658,8 @@ class KneePipeline:
         self._prev_t = float(t[-1])
         self._prev_stamp = float(rec.t[-1])
         self._last_q = (q1[-1].copy(), q2[-1].copy())
+        if widen:
+            self._widen_gyro_bias()
         return Result(
             t=rec.t.copy(),
             angle_deg=out[:, O_ANGLE].copy(),

@@ -218,6 +218,12 @@ class AquaFilter:
         self._s[:] = 0.0
         self._s[kern.S_Q] = 1.0
 
+    def widen_bias(self, bias: FloatArray, limit_deg_s: float) -> None:
+        """Clip the bias estimate to ±limit_deg_s from here on (also the largest rate accepted as
+        rest) and start it from ``bias`` (3,) rad/s."""
+        self._c[kern.C_BIAS_MAX] = math.radians(limit_deg_s)
+        self._s[kern.S_BIAS : kern.S_BIAS + 3] = bias
+
     @property
     def quat(self) -> FloatArray:
         """(4,) current q_earth_sensor wxyz (a copy)."""

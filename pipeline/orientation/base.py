@@ -56,6 +56,12 @@ class OrientationFilter(Protocol):
         """Forget all state; the next sample initialises the filter again."""
         ...
 
+    def widen_bias(self, bias: FloatArray, limit_deg_s: float) -> None:
+        """The gyroscope's offset is beyond the filter's own bias limit (``pipeline.gyro_offset``):
+        from the next sample on, estimate the bias within ±limit_deg_s per axis, starting from
+        ``bias`` (3,) rad/s, sensor frame. Kept over ``reset``."""
+        ...
+
     def update(self, gyr: ArrayLike, acc: ArrayLike, mag: ArrayLike | None, dt: float) -> FloatArray:
         """Process one sample and return the new (4,) ``q_earth_sensor``.
 

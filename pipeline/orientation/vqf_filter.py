@@ -31,6 +31,10 @@ from numpy.typing import ArrayLike
 
 from pipeline.orientation.base import FloatArray, check_batch, check_dt, check_mag3, check_vec3
 
+#: uncertainty (deg/s) given to VQF with a start-rest bias estimate (``widen_bias``): a mean over a
+#: second of standing holds the sway of the leg too
+WIDE_BIAS_SIGMA_DEG_S = 1.0
+
 
 class VqfParamsError(ValueError):
     """A VqfParams field is out of range."""
@@ -84,9 +88,15 @@ class VqfFilter:
             raise VqfParamsError(f"rate_hz must be positive and finite, got {rate_hz!r}")
         self.params = params if params is not None else VqfParams()
         self.rate_hz = float(rate_hz)
+        self._vqf: Any = self._make_vqf({})
+        self._buf = np.zeros((3, 3))  # rows: gyr, acc, mag of the online sample
+        self._batch_bias = np.zeros((0, 3))
+        self._initialized = False
+
+    def _make_vqf(self, extra: dict[str, float]) -> Any:
         p = self.params
         mag_ts = -1.0 if p.mag_rate_hz is None else 1.0 / p.mag_rate_hz
-        self._vqf: Any = vqf.VQF(
+        return vqf.VQF(
             1.0 / self.rate_hz,
             -1.0,
             mag_ts,
@@ -95,15 +105,22 @@ class VqfFilter:
             motionBiasEstEnabled=p.motion_bias_est,
             restBiasEstEnabled=p.rest_bias_est,
             magDistRejectionEnabled=p.mag_dist_rejection,
+            **extra,
         )
-        self._buf = np.zeros((3, 3))  # rows: gyr, acc, mag of the online sample
-        self._batch_bias = np.zeros((0, 3))
-        self._initialized = False
 
     def reset(self) -> None:
         """Forget all state (VQF ``resetState``)."""
         self._vqf.resetState()
         self._initialized = False
+
+    def widen_bias(self, bias: FloatArray, limit_deg_s: float) -> None:
+        """VQF clips its bias estimate to ``biasClip`` (2°/s) and only detects rest while the
+        low-passed rate is within it: a VQF with ``biasClip = limit_deg_s`` takes over this one's
+        state, with the bias estimate ``bias`` (rad/s) and an uncertainty of WIDE_BIAS_SIGMA_DEG_S."""
+        state = self._vqf.state
+        self._vqf = self._make_vqf({"biasClip": float(limit_deg_s)})
+        self._vqf.state = state
+        self._vqf.setBiasEstimate(np.array(bias, dtype=np.float64), math.radians(WIDE_BIAS_SIGMA_DEG_S))
 
     @property
     def quat(self) -> FloatArray:
