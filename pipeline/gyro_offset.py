@@ -5,7 +5,8 @@ estimate to ``biasClip`` = 2°/s and detects rest only while the low-passed rate
 Consumer MEMS gyroscopes leave the factory with zero-rate offsets of several °/s (the MPU-9250's
 datasheet allows ±5°/s); uncalibrated, such an offset is never estimated. The orientation drifts
 at the offset's rate, and the knee axis and angle stages see it in every rate: simulated seated
-extensions with a 3°/s (per axis, std) offset read 67° and 100° off at t ≥ 10 s (BENCHMARKS.md).
+extensions with offsets of std 2.9°/s per axis read 67° (9D) and 100° (6D) off at t ≥ 10 s
+(BENCHMARKS.md, session 15).
 
 Both sensors still for a second (the angle stage's stillness: every rate below ``still_gyro_rad_s``,
 specific force within ``still_acc_m_s2`` of g) give each gyroscope's offset as its mean rate. A
@@ -63,8 +64,7 @@ class StillSecondOffsets:
         self.decided = False
         #: (2, 3) rad/s, each sensor's mean rate over the still second once decided
         self.mean: FloatArray | None = None
-        #: the sensors (0, 1) whose mean is an offset beyond the filters' reach, once decided
-        self.widen: list[int] = []
+        self._beyond: list[int] = []  # see beyond()
         self._t0 = math.nan  # start of the current still run (NaN: none)
         self._head = np.zeros((2, 3))  # sum of the specific forces of its first N_EDGE rows ...
         self._n_head = 0
@@ -205,13 +205,14 @@ class StillSecondOffsets:
                 return False
             widen.append(k)
         self.mean = mean
-        self.widen = widen
+        self._beyond = widen
         self.decided = True
         return True
 
     def beyond(self) -> list[int]:
-        """Sensors (0, 1) whose first-still-second mean is an offset beyond the filters' reach."""
-        return self.widen
+        """Sensors (0, 1) whose first-still-second mean is an offset beyond the filters' reach (empty
+        until decided)."""
+        return self._beyond
 
     def status(self) -> str:
         """One line for the summary ("" when no offset was beyond the filters' own reach)."""

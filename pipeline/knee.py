@@ -522,6 +522,7 @@ class KneePipeline:
             f.reset()
         if self._gyro_off is not None:
             self._gyro_off.break_run()
+            self._widen_gyro_bias()  # a reset forgets the bias estimate, not the sensor's offset
         if self._mag_check is not None:
             self._mag_check.restart()
         note_gap(self._kst)

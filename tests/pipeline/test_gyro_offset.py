@@ -129,3 +129,21 @@ def test_offsets_within_the_filters_reach_change_nothing() -> None:
     off = process(sim.recording, PipelineParams(check_gyro_offset=False), seed=0)
     assert on.summary.gyro_offset == ""
     np.testing.assert_array_equal(on.angle_deg, off.angle_deg)
+
+
+def test_a_gap_restarts_the_filters_with_the_offset_kept(extension) -> None:  # type: ignore[no-untyped-def]
+    rec, _t, _truth = extension
+    rec = rec.slice(0, 900)
+    t = rec.t.copy()
+    t[600:] += 0.5  # a 0.5 s gap: the orientation filters restart there
+    rec = dataclasses.replace(rec, t=t)
+    pipe = pipeline_for(rec, seed=0)
+    for k in range(601):
+        pipe.update(rec.sample(k))
+    off = pipe._gyro_off
+    assert off is not None and off.mean is not None and off.beyond() == [0, 1]
+    # right after the restart each filter starts again from the offset, not from zero
+    for k in range(2):
+        np.testing.assert_allclose(pipe._filters[k].bias, off.mean[k], atol=math.radians(0.1))
+    online = [pipe.update(rec.sample(k)).angle_deg for k in range(601, 900)]
+    np.testing.assert_array_equal(online, process(rec, seed=0).angle_deg[601:])
