@@ -13,7 +13,7 @@ specific force within ``still_acc_m_s2`` of g) give each gyroscope's offset as i
 sensor whose mean exceeds ``LIMIT_FROM_DEG_S`` on an axis, and whose accelerometer confirms that it
 did not turn (``StillSecondOffsets``), gets a filter that estimates its bias within
 ±WIDE_LIMIT_DEG_S, started from that mean (``OrientationFilter.widen_bias``); offsets within the
-filters' own reach change nothing. Only the first still second counts.
+filters' own reach change nothing. The first still second that was no movement decides, once.
 
 The detector sees the same raw rows online and in batch, and names the row where it decided, so the
 pipeline can widen the filters after exactly that row in both.
@@ -156,6 +156,8 @@ class StillSecondOffsets:
         return t - self._t0 >= self.window_s and self._settle(t)
 
     def _still(self, g1: FloatArray, g2: FloatArray, a1: FloatArray, a2: FloatArray) -> NDArray[np.bool_]:
+        # the angle stage's test (pipeline.angle.is_still, compiled, one row) written out twice here,
+        # per row and per block, with the same operations: both forms must decide on the same row
         lim2 = self.gyro_lim * self.gyro_lim
         n1 = np.sqrt(a1[:, 0] * a1[:, 0] + a1[:, 1] * a1[:, 1] + a1[:, 2] * a1[:, 2])
         n2 = np.sqrt(a2[:, 0] * a2[:, 0] + a2[:, 1] * a2[:, 1] + a2[:, 2] * a2[:, 2])
