@@ -1,7 +1,9 @@
 """Hinge-joint measurement models: residuals and log-likelihoods of the axis particles.
 
-Both take gyroscope rates ``g1``, ``g2`` (3,) rad/s in their own sensor frames and particles
-``p1``, ``p2`` (N, 3), unit axis candidates in sensor-1 / sensor-2 coordinates.
+The models take gyroscope rates ``g1``, ``g2`` (3,) rad/s in their own sensor frames and the particles,
+unit axis candidates in sensor-1 / sensor-2 coordinates, as columns ``c1``, ``c2`` (3, N)
+(``pipeline.axis.sphere.to_columns``): loops over contiguous columns compile to SIMD code, 3x
+faster than over (N, 3) rows, with the same numbers.
 
 - ``SEEL``: the orientation-free constraint ‖g1 × j1‖ − ‖g2 × j2‖ = 0 (Seel, Schauer & Raisch 2012,
   thesis eq. 3.2). It needs no orientation estimate and no relative heading.
@@ -41,108 +43,129 @@ MODEL_NAMES: dict[str, int] = {"seel": SEEL, "thesis": THESIS, "hybrid": HYBRID}
 
 @nb.njit(cache=True)
 def seel_loglik(
-    p1: FloatArray, p2: FloatArray, g1: FloatArray, g2: FloatArray, inv_two_var: float, out: FloatArray
+    c1: FloatArray, c2: FloatArray, g1: FloatArray, g2: FloatArray, inv_two_var: float, out: FloatArray
 ) -> float:
-    """out[i] = −(‖g1×p1ᵢ‖ − ‖g2×p2ᵢ‖)² / (2σ²); returns min over i of the squared residual (rad²/s²)."""
-    best = 1e300
-    for i in range(p1.shape[0]):
-        cx = g1[1] * p1[i, 2] - g1[2] * p1[i, 1]
-        cy = g1[2] * p1[i, 0] - g1[0] * p1[i, 2]
-        cz = g1[0] * p1[i, 1] - g1[1] * p1[i, 0]
-        dx = g2[1] * p2[i, 2] - g2[2] * p2[i, 1]
-        dy = g2[2] * p2[i, 0] - g2[0] * p2[i, 2]
-        dz = g2[0] * p2[i, 1] - g2[1] * p2[i, 0]
+    """out[i] = −(‖g1×j1ᵢ‖ − ‖g2×j2ᵢ‖)² / (2σ²); returns min over i of the squared residual (rad²/s²).
+
+    c1, c2: (3, N) the particles as columns (``sphere.to_columns``).
+    """
+    x1, y1, z1, x2, y2, z2 = c1[0], c1[1], c1[2], c2[0], c2[1], c2[2]
+    g1x, g1y, g1z, g2x, g2y, g2z = g1[0], g1[1], g1[2], g2[0], g2[1], g2[2]
+    for i in range(x1.shape[0]):
+        cx = g1y * z1[i] - g1z * y1[i]
+        cy = g1z * x1[i] - g1x * z1[i]
+        cz = g1x * y1[i] - g1y * x1[i]
+        dx = g2y * z2[i] - g2z * y2[i]
+        dy = g2z * x2[i] - g2x * z2[i]
+        dz = g2x * y2[i] - g2y * x2[i]
         e = math.sqrt(cx * cx + cy * cy + cz * cz) - math.sqrt(dx * dx + dy * dy + dz * dz)
-        e2 = e * e
-        out[i] = -e2 * inv_two_var
+        out[i] = e * e
+    return _to_loglik(out, inv_two_var)
+
+
+@nb.njit(cache=True)
+def _to_loglik(out: FloatArray, inv_two_var: float) -> float:
+    """out[i] := −out[i]·inv_two_var for squared residuals out; returns the smallest residual.
+
+    (Apart from the residual loops, so those stay free of a reduction and compile to SIMD code.)
+    """
+    best = 1e300
+    for i in range(out.shape[0]):
+        e2 = out[i]
         if e2 < best:
             best = e2
+        out[i] = -e2 * inv_two_var
     return best
 
 
 @nb.njit(cache=True)
 def thesis_loglik(
-    p1: FloatArray, p2: FloatArray, d1: FloatArray, d2: FloatArray, inv_two_var: float, out: FloatArray
+    c1: FloatArray, c2: FloatArray, d1: FloatArray, d2: FloatArray, inv_two_var: float, out: FloatArray
 ) -> float:
     """Thesis eq. 3.5 with d1 = g1 − R1ᵀR2 g2 (sensor-1 frame) and d2 = g2 − R2ᵀR1 g1 (sensor-2 frame).
 
-    out[i] = −(‖d1×p1ᵢ‖² + ‖d2×p2ᵢ‖²) / (2σ²); returns the smallest squared residual.
+    c1, c2: (3, N) the particles as columns. out[i] = −(‖d1×j1ᵢ‖² + ‖d2×j2ᵢ‖²) / (2σ²); returns the
+    smallest squared residual.
     """
-    best = 1e300
-    for i in range(p1.shape[0]):
-        cx = d1[1] * p1[i, 2] - d1[2] * p1[i, 1]
-        cy = d1[2] * p1[i, 0] - d1[0] * p1[i, 2]
-        cz = d1[0] * p1[i, 1] - d1[1] * p1[i, 0]
-        dx = d2[1] * p2[i, 2] - d2[2] * p2[i, 1]
-        dy = d2[2] * p2[i, 0] - d2[0] * p2[i, 2]
-        dz = d2[0] * p2[i, 1] - d2[1] * p2[i, 0]
-        e2 = cx * cx + cy * cy + cz * cz + dx * dx + dy * dy + dz * dz
-        out[i] = -e2 * inv_two_var
-        if e2 < best:
-            best = e2
-    return best
+    x1, y1, z1, x2, y2, z2 = c1[0], c1[1], c1[2], c2[0], c2[1], c2[2]
+    d1x, d1y, d1z, d2x, d2y, d2z = d1[0], d1[1], d1[2], d2[0], d2[1], d2[2]
+    for i in range(x1.shape[0]):
+        cx = d1y * z1[i] - d1z * y1[i]
+        cy = d1z * x1[i] - d1x * z1[i]
+        cz = d1x * y1[i] - d1y * x1[i]
+        dx = d2y * z2[i] - d2z * y2[i]
+        dy = d2z * x2[i] - d2x * z2[i]
+        dz = d2x * y2[i] - d2y * x2[i]
+        out[i] = cx * cx + cy * cy + cz * cz + dx * dx + dy * dy + dz * dz
+    return _to_loglik(out, inv_two_var)
 
 
-#: below this product of the horizontal lengths of R1 p1 and R2 p2 a particle has no heading of its
+#: below this product of the horizontal lengths of R1 j1 and R2 j2 a particle has no heading of its
 #: own (an axis within ~13° of the vertical in either frame): the angle stage's δ stands in
 OWN_HEADING_MIN = 0.05
 
 
 @nb.njit(cache=True)
 def own_heading_loglik(
-    p1: FloatArray, p2: FloatArray, r1: FloatArray, r2: FloatArray, g1: FloatArray, g2: FloatArray,
+    c1: FloatArray, c2: FloatArray, r1: FloatArray, r2: FloatArray, g1: FloatArray, g2: FloatArray,
     rz: FloatArray, inv_two_var: float, out: FloatArray,
 ) -> None:  # fmt: skip
     """Thesis eq. 3.5 with each particle's own relative heading; out[i] := its log-likelihood.
 
-    R1, R2 (3, 3) are q_earth_sensor of each sensor (their headings may disagree: no magnetometer).
-    For particle i the heading δᵢ turns the horizontal direction of e2 = R2 p2ᵢ onto that of
-    e1 = R1 p1ᵢ (the hinge heading correction, per particle). With w = R1 g1 − Rz(δᵢ) R2 g2 the
-    relative rate in sensor 1's earth frame and f = Rz(δᵢ) e2, the thesis residual is
-    ‖w × e1‖² + ‖w × f‖² (eq. 3.5's z1² + z2², rotated to the earth frame). δᵢ is known modulo π:
-    the smaller residual of δᵢ and δᵢ + π counts (the branch is the angle stage's business). ``rz``
+    c1, c2: (3, N) the particles as columns. R1, R2 (3, 3) are q_earth_sensor of each sensor (their
+    headings may disagree: no magnetometer). For particle i the heading δᵢ turns the horizontal
+    direction of e2 = R2 j2ᵢ onto that of e1 = R1 j1ᵢ (the hinge heading correction, per
+    particle). With w = R1 g1 − Rz(δᵢ) R2 g2 the relative rate in sensor 1's earth frame and
+    f = Rz(δᵢ) e2, the thesis residual is ‖w × e1‖² + ‖w × f‖² (eq. 3.5's z1² + z2², rotated to the
+    earth frame). δᵢ is known modulo π: the smaller residual of δᵢ and δᵢ + π counts (the branch is
+    the angle stage's business); Rz(π) turns the horizontal parts of Rz(δᵢ) R2 g2 and f. ``rz``
     (3, 3) = Rz(δ) of the angle stage stands in for particles without a heading (OWN_HEADING_MIN).
 
     out[i] = −residual / (2σ²) with inv_two_var = 1/(2σ²) in s²/rad².
     """
     u1x, u1y, u1z = rotate(r1, g1)
     u2x, u2y, u2z = rotate(r2, g2)
-    for i in range(p1.shape[0]):
-        ax = r1[0, 0] * p1[i, 0] + r1[0, 1] * p1[i, 1] + r1[0, 2] * p1[i, 2]
-        ay = r1[1, 0] * p1[i, 0] + r1[1, 1] * p1[i, 1] + r1[1, 2] * p1[i, 2]
-        az = r1[2, 0] * p1[i, 0] + r1[2, 1] * p1[i, 1] + r1[2, 2] * p1[i, 2]
-        bx = r2[0, 0] * p2[i, 0] + r2[0, 1] * p2[i, 1] + r2[0, 2] * p2[i, 2]
-        by = r2[1, 0] * p2[i, 0] + r2[1, 1] * p2[i, 1] + r2[1, 2] * p2[i, 2]
-        bz = r2[2, 0] * p2[i, 0] + r2[2, 1] * p2[i, 1] + r2[2, 2] * p2[i, 2]
+    wz = u1z - u2z
+    cos_d, sin_d = rz[0, 0], rz[1, 0]
+    x1, y1, z1, x2, y2, z2 = c1[0], c1[1], c1[2], c2[0], c2[1], c2[2]
+    for i in range(x1.shape[0]):
+        ax = r1[0, 0] * x1[i] + r1[0, 1] * y1[i] + r1[0, 2] * z1[i]
+        ay = r1[1, 0] * x1[i] + r1[1, 1] * y1[i] + r1[1, 2] * z1[i]
+        az = r1[2, 0] * x1[i] + r1[2, 1] * y1[i] + r1[2, 2] * z1[i]
+        bx = r2[0, 0] * x2[i] + r2[0, 1] * y2[i] + r2[0, 2] * z2[i]
+        by = r2[1, 0] * x2[i] + r2[1, 1] * y2[i] + r2[1, 2] * z2[i]
+        bz = r2[2, 0] * x2[i] + r2[2, 1] * y2[i] + r2[2, 2] * z2[i]
         nn = math.sqrt((ax * ax + ay * ay) * (bx * bx + by * by))
-        if nn > OWN_HEADING_MIN:
-            c = (ax * bx + ay * by) / nn
-            s = (bx * ay - by * ax) / nn
-        else:
-            c = rz[0, 0]
-            s = rz[1, 0]
+        own = nn > OWN_HEADING_MIN
+        c = (ax * bx + ay * by) / nn if own else cos_d
+        s = (bx * ay - by * ax) / nn if own else sin_d
         vx = c * u2x - s * u2y
         vy = s * u2x + c * u2y
         fx = c * bx - s * by
         fy = s * bx + c * by
-        fz = bz
-        best = 1e300
-        for br in range(2):
-            sg = 1.0 if br == 0 else -1.0  # Rz(π) turns the horizontal parts of v and f
-            wx = u1x - sg * vx
-            wy = u1y - sg * vy
-            wz = u1z - u2z
-            gx = sg * fx
-            gy = sg * fy
-            cx = wy * az - wz * ay
-            cy = wz * ax - wx * az
-            cz = wx * ay - wy * ax
-            dx = wy * fz - wz * gy
-            dy = wz * gx - wx * fz
-            dz = wx * gy - wy * gx
-            e2 = cx * cx + cy * cy + cz * cz + dx * dx + dy * dy + dz * dz
-            if e2 < best:
-                best = e2
+        # branch δᵢ: w = u1 − v, f
+        wx = u1x - vx
+        wy = u1y - vy
+        cx = wy * az - wz * ay
+        cy = wz * ax - wx * az
+        cz = wx * ay - wy * ax
+        dx = wy * bz - wz * fy
+        dy = wz * fx - wx * bz
+        dz = wx * fy - wy * fx
+        e2_same = cx * cx + cy * cy + cz * cz + dx * dx + dy * dy + dz * dz
+        # branch δᵢ + π: w = u1 + v, −f
+        wx = u1x + vx
+        wy = u1y + vy
+        gx = -fx
+        gy = -fy
+        cx = wy * az - wz * ay
+        cy = wz * ax - wx * az
+        cz = wx * ay - wy * ax
+        dx = wy * bz - wz * gy
+        dy = wz * gx - wx * bz
+        dz = wx * gy - wy * gx
+        e2_flip = cx * cx + cy * cy + cz * cz + dx * dx + dy * dy + dz * dz
+        best = e2_flip if e2_flip < e2_same else e2_same
         out[i] = -best * inv_two_var
 
 

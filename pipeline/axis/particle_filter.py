@@ -63,7 +63,14 @@ from pipeline.axis.relative import (
     relative_cost,
 )
 from pipeline.axis.resampling import RESAMPLING_SCHEMES, effective_sample_size, resample
-from pipeline.axis.sphere import dominant_direction, draw_around, draw_uniform, principal_axis, rotate
+from pipeline.axis.sphere import (
+    dominant_direction,
+    draw_around,
+    draw_uniform,
+    principal_axis,
+    rotate,
+    to_columns,
+)
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -361,7 +368,7 @@ class AxisState:
         sc: (N_STATE,) scalars, see the S_* indices.
         buf: (W, 7) window of recent informative samples for the refinement: g1, g2 (rad/s), 1/σ.
         stat: (2, 12, 9) statistics of the thesis term for the moves, see ``pipeline.axis.moves``.
-        rel: (4, 3, 3) relative-orientation statistics; hd: (N, 2) each particle's heading offset
+        rel: (4, 3, 3) relative-orientation statistics; hd: (2, N) each particle's heading offset
             (cos ψ, sin ψ), see ``pipeline.axis.relative``.
     """
 
@@ -384,8 +391,8 @@ class AxisState:
         self.sc = np.zeros(N_STATE)
         self.stat = new_statistics()
         self.rel = new_relative()
-        self.hd = np.zeros((n, 2))
-        self.hd[:, 0] = 1.0
+        self.hd = np.zeros((2, n))
+        self.hd[0] = 1.0
         self.sc[S_SPREAD1] = self.sc[S_SPREAD2] = math.pi / 2
         self.sc[S_BUF_T] = -1e300
         self.sc[S_ORI_FLIP] = 1.0
@@ -738,12 +745,17 @@ def axis_step(
         # local field turned one sensor's north). In motion in one plane they cannot tell a wrong
         # heading from a right one, and moves built on a wrong one pull the axis tens of degrees off
         use_moves = sc[S_MH_OBS] > cfg[C_MH_OBS_MIN] and abs(sc[S_MH_PSI]) < cfg[C_MH_GATE]
+    # the particles as columns for the likelihoods (tmp1, tmp2 are scratch until resampling)
+    c1 = tmp1.reshape((3, n))
+    c2 = tmp2.reshape((3, n))
+    to_columns(p1, c1)
+    to_columns(p2, c2)
     if model == SEEL:
-        best = seel_loglik(p1, p2, g1, g2, inv_two_var, ll)
+        best = seel_loglik(c1, c2, g1, g2, inv_two_var, ll)
     elif model == THESIS:
-        best = thesis_loglik(p1, p2, d1, d2, inv_two_var, ll)
+        best = thesis_loglik(c1, c2, d1, d2, inv_two_var, ll)
     else:
-        best = seel_loglik(p1, p2, g1, g2, inv_two_var, ll)
+        best = seel_loglik(c1, c2, g1, g2, inv_two_var, ll)
         for i in range(n):
             logw[i] += ll[i]
         # the thesis term ties j1 to j2 through the relative orientation; its heading is each
@@ -751,7 +763,7 @@ def axis_step(
         # alone decides the still segment's axis, and it can settle on a wrong one
         # divergence stays judged on Seel's residual: the thesis one also carries tilt error and
         # non-hinge motion, which is no slipped sensor
-        own_heading_loglik(p1, p2, r1, r2, g1, g2, rz, moving * cfg[C_HYBRID_W] * inv_two_var, ll)
+        own_heading_loglik(c1, c2, r1, r2, g1, g2, rz, moving * cfg[C_HYBRID_W] * inv_two_var, ll)
         if cfg[C_ORI_W] > 0.0:
             accumulate_relative(rel, r1, r2, dt, min(1.0, dt / cfg[C_ORI_TAU]))
             sc[S_ORI_SINCE] += 1.0
@@ -759,7 +771,7 @@ def axis_step(
                 sc[S_ORI_SINCE] = 0.0
                 profile_headings(rel, p1, p2, hd)
             if _relative_trusted(cfg, sc, cfg[C_ORI_MIN_VAR]):
-                orientation_loglik(p1, p2, r1, r2, hd, rel_scale * dt, ll)
+                orientation_loglik(c1, c2, r1, r2, hd, rel_scale * dt, ll)
     for i in range(n):
         logw[i] += ll[i]
     # planar-motion prior (see AxisParams.planar_dominance); only while the gyro actually moves
@@ -811,8 +823,10 @@ def axis_step(
         resample(int(cfg[C_SCHEME]), w, rng.random(), anc)
         for i in range(n):  # the heading offsets travel with their particles (tmp1 as scratch first)
             for k in range(2):
-                tmp1[i, k] = hd[anc[i], k]
-        hd[:, :] = tmp1[:, :2]
+                tmp1[i, k] = hd[k, anc[i]]
+        for i in range(n):
+            hd[0, i] = tmp1[i, 0]
+            hd[1, i] = tmp1[i, 1]
         for i in range(n):
             for k in range(3):
                 tmp1[i, k] = p1[anc[i], k]

@@ -32,8 +32,6 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
-from pipeline.axis.sphere import rotate
-
 FloatArray = NDArray[np.float64]
 
 #: slices of the statistics array (4, 3, 3): A, B, C, the total weight at [R_W, 0, 0] (s), and a
@@ -99,7 +97,7 @@ def _best_heading(rel: FloatArray, a: float, b: float, c: float) -> tuple[float,
 
 @nb.njit(cache=True)
 def profile_headings(rel: FloatArray, p1: FloatArray, p2: FloatArray, hd: FloatArray) -> None:
-    """Each particle's best heading offset over all data so far: hd[i] = (cos ψᵢ, sin ψᵢ), hd (N, 2).
+    """Each particle's best heading offset over all data so far: hd[:, i] = (cos ψᵢ, sin ψᵢ), hd (2, N).
 
     ψᵢ maximises the summed |(R1 j1) · Rz(ψ) R2 j2| (√(a² + b²) + |c| at its best), plus the prior's
     pull towards ψ̂ when λ > 0 (``relative_cost`` is the same quantity as a misfit). With no data
@@ -108,28 +106,36 @@ def profile_headings(rel: FloatArray, p1: FloatArray, p2: FloatArray, hd: FloatA
     wt = rel[R_W, 0, 0]
     for i in range(p1.shape[0]):
         if wt <= 0.0:
-            hd[i, 0], hd[i, 1] = 1.0, 0.0
+            hd[0, i], hd[1, i] = 1.0, 0.0
             continue
         a = _bilinear(rel[R_A], p1, i, p2)
         b = _bilinear(rel[R_B], p1, i, p2)
         c = _bilinear(rel[R_C], p1, i, p2)
-        _, hd[i, 0], hd[i, 1] = _best_heading(rel, a, b, c)
+        _, hd[0, i], hd[1, i] = _best_heading(rel, a, b, c)
 
 
 @nb.njit(cache=True)
 def orientation_loglik(
-    p1: FloatArray, p2: FloatArray, r1: FloatArray, r2: FloatArray, hd: FloatArray, scale: float,
+    c1: FloatArray, c2: FloatArray, r1: FloatArray, r2: FloatArray, hd: FloatArray, scale: float,
     out: FloatArray,
 ) -> None:  # fmt: skip
-    """out[i] += −scale·(1 − |(R1 p1ᵢ) · Rz(ψᵢ) R2 p2ᵢ|): the hinge in this sample's orientations.
+    """out[i] += −scale·(1 − |(R1 j1ᵢ) · Rz(ψᵢ) R2 j2ᵢ|): the hinge in this sample's orientations.
 
+    c1, c2: (3, N) the particles as columns (``sphere.to_columns``); r1, r2 (3, 3) as in
+    ``accumulate_relative``; hd (2, N) the heading offsets of ``profile_headings``.
     1 − |cos θ| ≈ θ²/2 for an angle θ between the two views of the axis, so scale = 1/σ² (rad⁻²)
     gives a Gaussian in θ of std σ.
     """
-    for i in range(p1.shape[0]):
-        ax, ay, az = rotate(r1, p1[i])
-        bx, by, bz = rotate(r2, p2[i])
-        c, s = hd[i, 0], hd[i, 1]
+    x1, y1, z1, x2, y2, z2 = c1[0], c1[1], c1[2], c2[0], c2[1], c2[2]
+    cos_psi, sin_psi = hd[0], hd[1]
+    for i in range(x1.shape[0]):
+        ax = r1[0, 0] * x1[i] + r1[0, 1] * y1[i] + r1[0, 2] * z1[i]
+        ay = r1[1, 0] * x1[i] + r1[1, 1] * y1[i] + r1[1, 2] * z1[i]
+        az = r1[2, 0] * x1[i] + r1[2, 1] * y1[i] + r1[2, 2] * z1[i]
+        bx = r2[0, 0] * x2[i] + r2[0, 1] * y2[i] + r2[0, 2] * z2[i]
+        by = r2[1, 0] * x2[i] + r2[1, 1] * y2[i] + r2[1, 2] * z2[i]
+        bz = r2[2, 0] * x2[i] + r2[2, 1] * y2[i] + r2[2, 2] * z2[i]
+        c, s = cos_psi[i], sin_psi[i]
         dot = ax * (c * bx - s * by) + ay * (s * bx + c * by) + az * bz
         out[i] -= scale * (1.0 - abs(dot))
 

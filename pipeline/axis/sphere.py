@@ -26,6 +26,15 @@ def rotate(r: FloatArray, v: FloatArray) -> tuple[float, float, float]:
 
 
 @nb.njit(cache=True)
+def to_columns(p: FloatArray, out: FloatArray) -> None:
+    """out (3, N) := pᵀ for p (N, 3): per-particle loops over contiguous columns compile to SIMD code."""
+    for i in range(p.shape[0]):
+        out[0, i] = p[i, 0]
+        out[1, i] = p[i, 1]
+        out[2, i] = p[i, 2]
+
+
+@nb.njit(cache=True)
 def normalize_rows(p: FloatArray) -> None:
     """Normalise every row of ``p`` (N, 3) in place; a zero row becomes (1, 0, 0)."""
     for i in range(p.shape[0]):

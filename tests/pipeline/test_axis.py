@@ -82,7 +82,7 @@ def test_seel_likelihood_is_maximal_at_the_true_axes() -> None:
         perp = rng.standard_normal(2)
         g1 = np.array([perp[0], perp[1], rng.standard_normal()])
         g2 = np.array([rng.standard_normal(), perp[0], perp[1]])
-        seel_loglik(p1, p2, g1, g2, 1.0, ll)
+        seel_loglik(p1.T.copy(), p2.T.copy(), g1, g2, 1.0, ll)
         total += ll
         assert abs(seel_residual(g1[None], g2[None], j1, j2)[0]) < 1e-12
     assert int(np.argmax(total)) == 0
@@ -123,6 +123,7 @@ def test_own_heading_thesis_term_needs_no_relative_heading() -> None:
     p2 = np.vstack([j2, j2, rng.standard_normal((40, 3))])
     p1 /= np.linalg.norm(p1, axis=1, keepdims=True)
     p2 /= np.linalg.norm(p2, axis=1, keepdims=True)
+    c1, c2 = p1.T.copy(), p2.T.copy()  # the models take the particles as columns
     wrong_delta = Rotation.from_euler("z", 1.1).as_matrix()  # the angle stage's δ, far off
     ll = np.zeros(42)
     ll_plain = np.zeros(42)
@@ -131,13 +132,13 @@ def test_own_heading_thesis_term_needs_no_relative_heading() -> None:
     for _ in range(60):
         r1, r2, g1, g2 = _hinge_sample(rng, j1, mount)
         r2_est = Rotation.from_euler("z", 0.7).as_matrix() @ r2  # heading error ψ = 0.7 rad
-        own_heading_loglik(p1, p2, r1, r2_est, g1, g2, wrong_delta, 1.0, ll)
+        own_heading_loglik(c1, c2, r1, r2_est, g1, g2, wrong_delta, 1.0, ll)
         if np.hypot(*(r1 @ j1)[:2]) ** 2 > 0.1:  # nearer the vertical, the angle stage's δ stands in
             assert ll[0] > -1e-18 and ll[1] > -1e-18  # zero residual at the true lines, both signs
             checked += 1
         total += ll
         r12 = r1.T @ r2_est
-        thesis_loglik(p1, p2, g1 - r12 @ g2, g2 - r12.T @ g1, 1.0, ll_plain)
+        thesis_loglik(c1, c2, g1 - r12 @ g2, g2 - r12.T @ g1, 1.0, ll_plain)
     assert checked > 40
     assert np.all(total[2:] < -1.0)  # every random pair is far worse
     assert ll_plain[0] < -1e-3  # the plain term blames the true axes for the heading error

@@ -79,9 +79,9 @@ def test_fit_recovers_the_axis_and_heading_offset() -> None:
     assert abs(relative_cost(rel, j1, j2)) < 1e-9
     wrong = Rotation.from_rotvec([0.0, 0.0, math.radians(10.0)]).apply(j2)
     assert relative_cost(rel, j1, wrong) > 1e-4
-    hd = np.zeros((1, 2))
+    hd = np.zeros((2, 1))
     profile_headings(rel, j1[None], j2[None], hd)
-    assert abs(math.degrees(math.atan2(hd[0, 1], hd[0, 0])) - 70.0) < 1e-6
+    assert abs(math.degrees(math.atan2(hd[1, 0], hd[0, 0])) - 70.0) < 1e-6
 
 
 def test_profiled_heading_is_sign_free() -> None:
@@ -93,10 +93,10 @@ def test_profiled_heading_is_sign_free() -> None:
     p2 = np.stack([j2, j2, -j2])
     costs = [relative_cost(rel, a, b) for a, b in zip(p1, p2, strict=True)]
     assert max(costs) - min(costs) < 1e-12
-    hd = np.zeros((3, 2))
+    hd = np.zeros((2, 3))
     profile_headings(rel, p1, p2, hd)
     out = np.zeros(3)
-    orientation_loglik(p1, p2, pairs[-1][0], pairs[-1][1], hd, 1.0, out)
+    orientation_loglik(p1.T.copy(), p2.T.copy(), pairs[-1][0], pairs[-1][1], hd, 1.0, out)
     assert np.ptp(out) < 1e-12
     assert np.all(out <= 0.0)
 
