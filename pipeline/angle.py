@@ -139,6 +139,8 @@ EV_MIN_ROWS = 25
 # the axis is "roughly known" (branch evidence trusted) once its cloud is within this many
 # convergence spreads
 AXIS_OK_FACTOR = 3.0
+#: s of settled axis after re-convergence whose minimum output re-anchors the zero after a slip
+WIN_S = 4.0
 FLEX_RELOCK_COS = math.cos(math.radians(20.0))  # the locked f belongs to the axis lines it was decided on
 
 # quaternion rows in the (6, 4) array `zq`
@@ -911,21 +913,13 @@ def angle_step(
         # start from the held angle; the window below then matches the extended-knee minimum
         st[A_ANCHOR] = wrap_pi(st[A_ALPHA] - f * meas)
         _store_axes(st, A_LOCK_J1, j1, j2s)  # the new mounting's axis lines carry f from here on
-        st[A_WIN_LEFT] = 4.0
+        st[A_WIN_LEFT] = WIN_S
         st[A_WIN_MIN] = math.inf
     target = f * meas + st[A_ANCHOR]
     if st[A_ALPHA_INIT] != 0.0:
         # meas is wrapped to ±π; keep the target on the output's own turn, so no reset and no
         # window minimum ever jumps by a full turn
         target = st[A_ALPHA] + wrap_pi(target - st[A_ALPHA])
-    if st[A_WIN_LEFT] > 0.0 and converged:
-        st[A_WIN_MIN] = min(st[A_WIN_MIN], target)
-        st[A_WIN_LEFT] -= dt
-        if st[A_WIN_LEFT] <= 0.0 and math.isfinite(st[A_PRE_MIN]) and math.isfinite(st[A_WIN_MIN]):
-            shift = st[A_PRE_MIN] - st[A_WIN_MIN]
-            st[A_ANCHOR] += shift
-            target += shift
-            events |= EV_BRANCH
     if (events and st[A_ANCHOR_PENDING] == 0.0) or st[A_ALPHA_INIT] == 0.0:
         # (while re-converging after a slip the held angle stays: a branch or sign change of the
         # unknown new axis is no reason to jump to its meaningless eq.-3.9 angle)
@@ -943,6 +937,21 @@ def angle_step(
             pred = st[A_ALPHA]
             gain = 0.0
         st[A_ALPHA] = wrap_pi(pred + gain * wrap_pi(target - pred))  # a knee angle: within ±180°
+    if st[A_WIN_LEFT] > 0.0 and converged:
+        if spread_rad >= 0.4 * cfg[K_CONV_HINT]:
+            # the new axis is not settled: its angle's offset still moves (6D: its heading with it),
+            # and a minimum from now would not be the settled angle's. Start the window again
+            st[A_WIN_LEFT] = WIN_S
+            st[A_WIN_MIN] = math.inf
+        # the output's minimum, as the ring before the slip holds it (eq. 3.9 alone is noisier, and
+        # its minimum lower, while the new axis still settles)
+        st[A_WIN_MIN] = min(st[A_WIN_MIN], st[A_ALPHA])
+        st[A_WIN_LEFT] -= dt
+        if st[A_WIN_LEFT] <= 0.0 and math.isfinite(st[A_PRE_MIN]) and math.isfinite(st[A_WIN_MIN]):
+            shift = st[A_PRE_MIN] - st[A_WIN_MIN]
+            st[A_ANCHOR] += shift
+            st[A_ALPHA] = wrap_pi(st[A_ALPHA] + shift)
+            events |= EV_BRANCH
     if st[A_T] - st[A_BLOCK_T0] >= 1.0:
         st[A_BLOCK_T0] = st[A_T]
         pos = (int(st[A_RING_POS]) + 1) % N_RING

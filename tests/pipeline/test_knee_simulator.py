@@ -237,8 +237,10 @@ def test_flexion_sign_survives_a_slip_over_seeds() -> None:
 @pytest.mark.parametrize("magnetometer", [True, False])
 def test_slip_keeps_the_extended_knee_zero_over_seeds(magnetometer: bool) -> None:
     """The offset before and after a slip agrees within a few degrees on every seed (4.6° and 8.4°
-    on 5766a5e, whose warm start after the slip used the gyros' second moments of the old mounting)."""
-    for seed in range(6):
+    on 5766a5e, whose warm start after the slip used the gyros' second moments of the old mounting).
+    On 9692bb8 seeds 6, 7 and 9 jumped by 47°, 87° and 6° (6D), and seed 9 by 64° (9D): the window
+    that re-anchors the zero took the minimum of eq. 3.9 while the new axis and heading settled."""
+    for seed in (*range(6), 6, 7, 9):
         truth, result = _run(
             seed, exercise="walking", duration_s=60.0, slip_at_s=30.0, magnetometer=magnetometer
         )
