@@ -123,7 +123,8 @@ A_EA1 = A_EA0 + 1
 A_EA_T = A_EA1 + 1  # t statistic of their difference (> 0 favours branch 0)
 A_JF_ON = A_EA_T + 1  # 1 once the joint-row low-pass below holds a value
 A_JF = A_JF_ON + 1  # 2 × N_JCOL slots: the two stages of the joint-row low-pass
-N_ASTATE = A_JF + 2 * N_JCOL
+A_WIN_WAIT = A_JF + 2 * N_JCOL  # s (converged) since the window after a slip opened
+N_ASTATE = A_WIN_WAIT + 1
 EV_JOINT = 10  # first joint-evidence column of the window rows
 SAME_AXIS_COS = math.cos(math.radians(30.0))  # an axis that did not slip is back within this
 
@@ -141,6 +142,9 @@ EV_MIN_ROWS = 25
 AXIS_OK_FACTOR = 3.0
 #: s of settled axis after re-convergence whose minimum output re-anchors the zero after a slip
 WIN_S = 4.0
+#: s after re-convergence from which the window takes the axis as it is, settled or not (a knee
+#: whose cloud stays wide must get its zero back too)
+WIN_MAX_WAIT_S = 15.0
 FLEX_RELOCK_COS = math.cos(math.radians(20.0))  # the locked f belongs to the axis lines it was decided on
 
 # quaternion rows in the (6, 4) array `zq`
@@ -915,6 +919,7 @@ def angle_step(
         _store_axes(st, A_LOCK_J1, j1, j2s)  # the new mounting's axis lines carry f from here on
         st[A_WIN_LEFT] = WIN_S
         st[A_WIN_MIN] = math.inf
+        st[A_WIN_WAIT] = 0.0
     target = f * meas + st[A_ANCHOR]
     if st[A_ALPHA_INIT] != 0.0:
         # meas is wrapped to ±π; keep the target on the output's own turn, so no reset and no
@@ -938,7 +943,8 @@ def angle_step(
             gain = 0.0
         st[A_ALPHA] = wrap_pi(pred + gain * wrap_pi(target - pred))  # a knee angle: within ±180°
     if st[A_WIN_LEFT] > 0.0 and converged:
-        if spread_rad >= 0.4 * cfg[K_CONV_HINT]:
+        st[A_WIN_WAIT] += dt
+        if spread_rad >= 0.4 * cfg[K_CONV_HINT] and st[A_WIN_WAIT] < WIN_MAX_WAIT_S:
             # the new axis is not settled: its angle's offset still moves (6D: its heading with it),
             # and a minimum from now would not be the settled angle's. Start the window again
             st[A_WIN_LEFT] = WIN_S

@@ -95,3 +95,55 @@ def test_the_zero_pose_keeps_its_angle_when_a_heading_moves_after_it() -> None:
         assert abs(_zero_angle(heading, 0.0, own=False) - here) > 1.0
         # today's δ is right only where it undoes that turn
         assert math.isclose(_zero_angle(heading, -heading, own=False), here, abs_tol=1e-9)
+
+
+def _steps(stage: Stage, n: int, delta_deg: float, spread_deg: float) -> float:
+    """``n`` converged samples; the stage's clock advances as ``heading_and_branch`` would move it
+    (the ring of 1 s minima before a slip runs on it). Returns the last output, deg."""
+    for _ in range(n):
+        stage.st[angle_stage.A_T] += 0.01
+        out = stage.step(delta_deg, converged=True, spread_deg=spread_deg)
+    return out
+
+
+def _slipped_stage(low_delta_deg: float) -> tuple[Stage, float]:
+    """7 s converged at δ = 0 (the ring holds minima of 40°), then a slip: re-initialisation, and the
+    new axis re-converges (a tight cloud) at once. Returns the stage and how much δ = ``low_delta_deg``
+    lowers the reading, deg (< 0: a lower angle)."""
+    probe = Stage()
+    at_zero = probe.step(0.0, converged=False)
+    for _ in range(300):  # the output settles on what δ implies (0.3 s fusion)
+        low = probe.step(low_delta_deg, converged=False)
+    stage = Stage()
+    _steps(stage, 700, 0.0, 0.5)
+    angle_stage.note_reinitialisation(stage.st)
+    assert math.isclose(math.degrees(stage.st[angle_stage.A_PRE_MIN]), 40.0, abs_tol=1e-6)
+    _steps(stage, 1, 0.0, 0.5)  # re-converged: the window after the slip opens
+    assert stage.st[angle_stage.A_ANCHOR_PENDING] == 0.0 and stage.st[angle_stage.A_WIN_LEFT] > 0.0
+    return stage, low - at_zero
+
+
+def test_after_a_slip_the_zero_waits_for_a_settled_axis() -> None:
+    """While the new cloud is still wide (spread 3° > 0.4 × 5°) its angle's offset moves: the window
+    that re-anchors the zero must not take a minimum from then. Here the offset first reads the
+    angle 13.7° low and then right, both while the cloud is wide; the settled seconds read it right,
+    so the zero must not move (9692bb8 kept the early minimum and moved the zero 13.7° up)."""
+    stage, low = _slipped_stage(-30.0)
+    assert low < -10.0
+    _steps(stage, 300, -30.0, 3.0)  # 3 s unsettled: the output follows eq. 3.9 to the low reading
+    _steps(stage, 200, 0.0, 3.0)  # 2 s still unsettled, the offset back where it belongs
+    out = _steps(stage, 600, 0.0, 0.5)  # 6 s settled: the window's 4 s
+    assert stage.st[angle_stage.A_WIN_LEFT] <= 0.0  # re-anchored
+    assert math.isclose(out, 40.0, abs_tol=0.2)
+
+
+def test_after_a_slip_the_zero_comes_back_even_if_the_axis_never_settles() -> None:
+    """A cloud that stays wider than the settled limit still gets its zero back, WIN_MAX_WAIT_S after
+    re-convergence: the minimum of the last window then matches the one before the slip."""
+    stage, low = _slipped_stage(-30.0)
+    out = _steps(stage, int(angle_stage.WIN_MAX_WAIT_S * 100) - 100, -30.0, 3.0)
+    assert stage.st[angle_stage.A_WIN_LEFT] > 0.0  # still waiting, on the low reading
+    assert math.isclose(out, 40.0 + low, abs_tol=0.2)
+    out = _steps(stage, int((angle_stage.WIN_S + 2.0) * 100), -30.0, 3.0)
+    assert stage.st[angle_stage.A_WIN_LEFT] <= 0.0
+    assert math.isclose(out, 40.0, abs_tol=0.2)  # the zero moved so its minimum is the old 40°
