@@ -31,7 +31,7 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
-from pipeline.axis.sphere import rotate
+from pipeline.axis.sphere import rotate, rotate_column
 
 FloatArray = NDArray[np.float64]
 
@@ -127,14 +127,9 @@ def own_heading_loglik(
     u2x, u2y, u2z = rotate(r2, g2)
     wz = u1z - u2z
     cos_d, sin_d = rz[0, 0], rz[1, 0]
-    x1, y1, z1, x2, y2, z2 = c1[0], c1[1], c1[2], c2[0], c2[1], c2[2]
-    for i in range(x1.shape[0]):
-        ax = r1[0, 0] * x1[i] + r1[0, 1] * y1[i] + r1[0, 2] * z1[i]
-        ay = r1[1, 0] * x1[i] + r1[1, 1] * y1[i] + r1[1, 2] * z1[i]
-        az = r1[2, 0] * x1[i] + r1[2, 1] * y1[i] + r1[2, 2] * z1[i]
-        bx = r2[0, 0] * x2[i] + r2[0, 1] * y2[i] + r2[0, 2] * z2[i]
-        by = r2[1, 0] * x2[i] + r2[1, 1] * y2[i] + r2[1, 2] * z2[i]
-        bz = r2[2, 0] * x2[i] + r2[2, 1] * y2[i] + r2[2, 2] * z2[i]
+    for i in range(c1.shape[1]):
+        ax, ay, az = rotate_column(r1, c1, i)
+        bx, by, bz = rotate_column(r2, c2, i)
         nn = math.sqrt((ax * ax + ay * ay) * (bx * bx + by * by))
         own = nn > OWN_HEADING_MIN
         c = (ax * bx + ay * by) / nn if own else cos_d

@@ -32,6 +32,8 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
+from pipeline.axis.sphere import rotate_column
+
 FloatArray = NDArray[np.float64]
 
 #: slices of the statistics array (4, 3, 3): A, B, C, the total weight at [R_W, 0, 0] (s), and a
@@ -126,15 +128,10 @@ def orientation_loglik(
     1 − |cos θ| ≈ θ²/2 for an angle θ between the two views of the axis, so scale = 1/σ² (rad⁻²)
     gives a Gaussian in θ of std σ.
     """
-    x1, y1, z1, x2, y2, z2 = c1[0], c1[1], c1[2], c2[0], c2[1], c2[2]
     cos_psi, sin_psi = hd[0], hd[1]
-    for i in range(x1.shape[0]):
-        ax = r1[0, 0] * x1[i] + r1[0, 1] * y1[i] + r1[0, 2] * z1[i]
-        ay = r1[1, 0] * x1[i] + r1[1, 1] * y1[i] + r1[1, 2] * z1[i]
-        az = r1[2, 0] * x1[i] + r1[2, 1] * y1[i] + r1[2, 2] * z1[i]
-        bx = r2[0, 0] * x2[i] + r2[0, 1] * y2[i] + r2[0, 2] * z2[i]
-        by = r2[1, 0] * x2[i] + r2[1, 1] * y2[i] + r2[1, 2] * z2[i]
-        bz = r2[2, 0] * x2[i] + r2[2, 1] * y2[i] + r2[2, 2] * z2[i]
+    for i in range(c1.shape[1]):
+        ax, ay, az = rotate_column(r1, c1, i)
+        bx, by, bz = rotate_column(r2, c2, i)
         c, s = cos_psi[i], sin_psi[i]
         dot = ax * (c * bx - s * by) + ay * (s * bx + c * by) + az * bz
         out[i] -= scale * (1.0 - abs(dot))

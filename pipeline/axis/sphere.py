@@ -26,6 +26,16 @@ def rotate(r: FloatArray, v: FloatArray) -> tuple[float, float, float]:
 
 
 @nb.njit(cache=True)
+def rotate_column(r: FloatArray, c: FloatArray, i: int) -> tuple[float, float, float]:
+    """r (3, 3) @ column i of c (3, N) as three floats (a loop over i over it compiles to SIMD code)."""
+    return (
+        r[0, 0] * c[0, i] + r[0, 1] * c[1, i] + r[0, 2] * c[2, i],
+        r[1, 0] * c[0, i] + r[1, 1] * c[1, i] + r[1, 2] * c[2, i],
+        r[2, 0] * c[0, i] + r[2, 1] * c[1, i] + r[2, 2] * c[2, i],
+    )
+
+
+@nb.njit(cache=True)
 def to_columns(p: FloatArray, out: FloatArray) -> None:
     """out (3, N) := pᵀ for p (N, 3): per-particle loops over contiguous columns compile to SIMD code."""
     for i in range(p.shape[0]):
