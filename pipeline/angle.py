@@ -124,7 +124,9 @@ A_EA_T = A_EA1 + 1  # t statistic of their difference (> 0 favours branch 0)
 A_JF_ON = A_EA_T + 1  # 1 once the joint-row low-pass below holds a value
 A_JF = A_JF_ON + 1  # 2 × N_JCOL slots: the two stages of the joint-row low-pass
 A_WIN_WAIT = A_JF + 2 * N_JCOL  # s (converged) since the window after a slip opened
-N_ASTATE = A_WIN_WAIT + 1
+A_WIN_U = A_WIN_WAIT + 1  # the output unwrapped over the window (rad) ...
+A_WIN_PREV = A_WIN_U + 1  # ... and the output it was unwrapped from last
+N_ASTATE = A_WIN_PREV + 1
 EV_JOINT = 10  # first joint-evidence column of the window rows
 SAME_AXIS_COS = math.cos(math.radians(30.0))  # an axis that did not slip is back within this
 
@@ -840,7 +842,11 @@ def angle_step(
     alpha_m = eq39_angle(r1, r2c, j1, j2s, work)
     # zero pose, evaluated with today's axis and its own heading (zero_pose_angle)
     own = _zero_heading_own(st)
-    alpha_0 = zero_pose_angle(zq, rz, j1, j2s, work, own)
+    # after a slip (until the next zero pose) the zero pose's orientations are the old mounting's:
+    # eq. 3.9 there with the new axis means nothing, and it jumps as that axis moves. The anchor
+    # carries the zero over the slip instead (note_reinitialisation)
+    slipped = st[A_FLEX_FROZEN] != 0.0
+    alpha_0 = 0.0 if slipped else zero_pose_angle(zq, rz, j1, j2s, work, own)
     meas = wrap_pi(alpha_m - alpha_0)
     # what eq. 3.9 read with the previous δ: the difference is δ's correction (fast while the axis
     # is new: δ from a wrong axis is worthless), which the gyro fusion must not low-pass like noise.
@@ -857,7 +863,7 @@ def angle_step(
         rotz_matrix(delta_prev, rzp)
         r2c[:, :] = rzp @ r2
         alpha_mp = eq39_angle(r1, r2c, j1, j2s, work)
-        alpha_0p = zero_pose_angle(zq, rzp, j1, j2s, work, own)
+        alpha_0p = 0.0 if slipped else zero_pose_angle(zq, rzp, j1, j2s, work, own)
         meas_shift = wrap_pi(meas - wrap_pi(alpha_mp - alpha_0p))
 
     if st[A_FLEX_LOCKED] != 0.0 and st[A_FLEX_FROZEN] == 0.0:
@@ -950,8 +956,14 @@ def angle_step(
             st[A_WIN_LEFT] = WIN_S
             st[A_WIN_MIN] = math.inf
         # the output's minimum, as the ring before the slip holds it (eq. 3.9 alone is noisier, and
-        # its minimum lower, while the new axis still settles)
-        st[A_WIN_MIN] = min(st[A_WIN_MIN], st[A_ALPHA])
+        # its minimum lower, while the new axis still settles), unwrapped: with the new axis's
+        # offset the output may pass ±180°
+        u = st[A_ALPHA]
+        if math.isfinite(st[A_WIN_MIN]):
+            u = st[A_WIN_U] + wrap_pi(st[A_ALPHA] - st[A_WIN_PREV])
+        st[A_WIN_U] = u
+        st[A_WIN_PREV] = st[A_ALPHA]
+        st[A_WIN_MIN] = min(st[A_WIN_MIN], u)
         st[A_WIN_LEFT] -= dt
         if st[A_WIN_LEFT] <= 0.0 and math.isfinite(st[A_PRE_MIN]) and math.isfinite(st[A_WIN_MIN]):
             shift = st[A_PRE_MIN] - st[A_WIN_MIN]
@@ -970,7 +982,7 @@ def angle_step(
     if converged and st[A_ANCHOR_PENDING] == 0.0 and st[A_WIN_LEFT] <= 0.0:
         slot = A_RING + int(st[A_RING_POS])
         st[slot] = min(st[slot], st[A_ALPHA])
-    st[A_BIAS] = -math.degrees(f * alpha_0)
+    st[A_BIAS] = math.degrees(wrap_pi(st[A_ANCHOR] - f * alpha_0))  # what is added to f·eq. 3.9
     # an impossible knee angle under an undecided branch: the other branch it is (see max_plausible_deg)
     cur = int(st[A_BRANCH])
     roughly = spread_rad < AXIS_OK_FACTOR * cfg[K_CONV_HINT]

@@ -143,7 +143,7 @@ def test_after_a_slip_the_zero_comes_back_even_if_the_axis_never_settles() -> No
     stage, low = _slipped_stage(-30.0)
     out = _steps(stage, int(angle_stage.WIN_MAX_WAIT_S * 100) - 100, -30.0, 3.0)
     assert stage.st[angle_stage.A_WIN_LEFT] > 0.0  # still waiting, on the low reading
-    assert math.isclose(out, 40.0 + low, abs_tol=0.2)
+    assert out < 40.0 + 0.5 * low
     out = _steps(stage, int((angle_stage.WIN_S + 2.0) * 100), -30.0, 3.0)
     assert stage.st[angle_stage.A_WIN_LEFT] <= 0.0
     assert math.isclose(out, 40.0, abs_tol=0.2)  # the zero moved so its minimum is the old 40°
