@@ -928,8 +928,8 @@ def angle_step(
         st[A_WIN_WAIT] = 0.0
     target = f * meas + st[A_ANCHOR]
     if st[A_ALPHA_INIT] != 0.0:
-        # meas is wrapped to ±π; keep the target on the output's own turn, so no reset and no
-        # window minimum ever jumps by a full turn
+        # meas is wrapped to ±π; keep the target on the output's own turn, so no reset ever jumps
+        # by a full turn
         target = st[A_ALPHA] + wrap_pi(target - st[A_ALPHA])
     if (events and st[A_ANCHOR_PENDING] == 0.0) or st[A_ALPHA_INIT] == 0.0:
         # (while re-converging after a slip the held angle stays: a branch or sign change of the

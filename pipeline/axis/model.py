@@ -31,7 +31,7 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
-from pipeline.axis.sphere import rotate, rotate_column
+from pipeline.axis.sphere import cross_column, rotate, rotate_column
 
 FloatArray = NDArray[np.float64]
 
@@ -49,15 +49,9 @@ def seel_loglik(
 
     c1, c2: (3, N) the particles as columns (``sphere.to_columns``).
     """
-    x1, y1, z1, x2, y2, z2 = c1[0], c1[1], c1[2], c2[0], c2[1], c2[2]
-    g1x, g1y, g1z, g2x, g2y, g2z = g1[0], g1[1], g1[2], g2[0], g2[1], g2[2]
-    for i in range(x1.shape[0]):
-        cx = g1y * z1[i] - g1z * y1[i]
-        cy = g1z * x1[i] - g1x * z1[i]
-        cz = g1x * y1[i] - g1y * x1[i]
-        dx = g2y * z2[i] - g2z * y2[i]
-        dy = g2z * x2[i] - g2x * z2[i]
-        dz = g2x * y2[i] - g2y * x2[i]
+    for i in range(c1.shape[1]):
+        cx, cy, cz = cross_column(g1, c1, i)
+        dx, dy, dz = cross_column(g2, c2, i)
         e = math.sqrt(cx * cx + cy * cy + cz * cz) - math.sqrt(dx * dx + dy * dy + dz * dz)
         out[i] = e * e
     return _to_loglik(out, inv_two_var)
@@ -87,15 +81,9 @@ def thesis_loglik(
     c1, c2: (3, N) the particles as columns. out[i] = −(‖d1×j1ᵢ‖² + ‖d2×j2ᵢ‖²) / (2σ²); returns the
     smallest squared residual.
     """
-    x1, y1, z1, x2, y2, z2 = c1[0], c1[1], c1[2], c2[0], c2[1], c2[2]
-    d1x, d1y, d1z, d2x, d2y, d2z = d1[0], d1[1], d1[2], d2[0], d2[1], d2[2]
-    for i in range(x1.shape[0]):
-        cx = d1y * z1[i] - d1z * y1[i]
-        cy = d1z * x1[i] - d1x * z1[i]
-        cz = d1x * y1[i] - d1y * x1[i]
-        dx = d2y * z2[i] - d2z * y2[i]
-        dy = d2z * x2[i] - d2x * z2[i]
-        dz = d2x * y2[i] - d2y * x2[i]
+    for i in range(c1.shape[1]):
+        cx, cy, cz = cross_column(d1, c1, i)
+        dx, dy, dz = cross_column(d2, c2, i)
         out[i] = cx * cx + cy * cy + cz * cz + dx * dx + dy * dy + dz * dz
     return _to_loglik(out, inv_two_var)
 
@@ -103,6 +91,20 @@ def thesis_loglik(
 #: below this product of the horizontal lengths of R1 j1 and R2 j2 a particle has no heading of its
 #: own (an axis within ~13° of the vertical in either frame): the angle stage's δ stands in
 OWN_HEADING_MIN = 0.05
+
+
+@nb.njit(cache=True)
+def _hinge_residual(
+    wx: float, wy: float, wz: float, ax: float, ay: float, az: float, fx: float, fy: float, fz: float
+) -> float:
+    """‖w × a‖² + ‖w × f‖² (rad²/s²): the thesis residual of one particle and heading branch."""
+    cx = wy * az - wz * ay
+    cy = wz * ax - wx * az
+    cz = wx * ay - wy * ax
+    dx = wy * fz - wz * fy
+    dy = wz * fx - wx * fz
+    dz = wx * fy - wy * fx
+    return cx * cx + cy * cy + cz * cz + dx * dx + dy * dy + dz * dz
 
 
 @nb.njit(cache=True)
@@ -138,28 +140,9 @@ def own_heading_loglik(
         vy = s * u2x + c * u2y
         fx = c * bx - s * by
         fy = s * bx + c * by
-        # branch δᵢ: w = u1 − v, f
-        wx = u1x - vx
-        wy = u1y - vy
-        cx = wy * az - wz * ay
-        cy = wz * ax - wx * az
-        cz = wx * ay - wy * ax
-        dx = wy * bz - wz * fy
-        dy = wz * fx - wx * bz
-        dz = wx * fy - wy * fx
-        e2_same = cx * cx + cy * cy + cz * cz + dx * dx + dy * dy + dz * dz
-        # branch δᵢ + π: w = u1 + v, −f
-        wx = u1x + vx
-        wy = u1y + vy
-        gx = -fx
-        gy = -fy
-        cx = wy * az - wz * ay
-        cy = wz * ax - wx * az
-        cz = wx * ay - wy * ax
-        dx = wy * bz - wz * gy
-        dy = wz * gx - wx * bz
-        dz = wx * gy - wy * gx
-        e2_flip = cx * cx + cy * cy + cz * cz + dx * dx + dy * dy + dz * dz
+        # branch δᵢ: w = u1 − v and f; branch δᵢ + π: w = u1 + v and −f
+        e2_same = _hinge_residual(u1x - vx, u1y - vy, wz, ax, ay, az, fx, fy, bz)
+        e2_flip = _hinge_residual(u1x + vx, u1y + vy, wz, ax, ay, az, -fx, -fy, bz)
         best = e2_flip if e2_flip < e2_same else e2_same
         out[i] = -best * inv_two_var
 

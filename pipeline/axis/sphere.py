@@ -36,6 +36,16 @@ def rotate_column(r: FloatArray, c: FloatArray, i: int) -> tuple[float, float, f
 
 
 @nb.njit(cache=True)
+def cross_column(v: FloatArray, c: FloatArray, i: int) -> tuple[float, float, float]:
+    """v (3,) × column i of c (3, N) as three floats (a loop over i over it compiles to SIMD code)."""
+    return (
+        v[1] * c[2, i] - v[2] * c[1, i],
+        v[2] * c[0, i] - v[0] * c[2, i],
+        v[0] * c[1, i] - v[1] * c[0, i],
+    )
+
+
+@nb.njit(cache=True)
 def to_columns(p: FloatArray, out: FloatArray) -> None:
     """out (3, N) := pᵀ for p (N, 3): per-particle loops over contiguous columns compile to SIMD code."""
     for i in range(p.shape[0]):
