@@ -138,6 +138,13 @@ N_EV = 512
 EV_SPACING_S = 0.02
 EV_EVERY_S = 0.25  # motion time between re-scorings
 EV_MIN_ROWS = 25
+#: without magnetometers the branch is a coin toss at the first movement, and the wrong one reads
+#: the first flexion mirrored: while the window holds fewer than EV_EARLY_ROWS rows (2 s of motion)
+#: it is scored from EV_MIN_ROWS_EARLY rows (0.24 s) and every EV_EVERY_EARLY_S. The decisive tests
+#: stay as they are. (With magnetometers their north picks the branch from the start: no change.)
+EV_MIN_ROWS_EARLY = 12
+EV_EVERY_EARLY_S = 0.1
+EV_EARLY_ROWS = 100
 
 # the axis is "roughly known" (branch evidence trusted) once its cloud is within this many
 # convergence spreads
@@ -676,7 +683,8 @@ def heading_and_branch(
     first squat of a short recording; alone, an early fit of walking took the rigid-body mode).
 
     The branch is re-scored every EV_EVERY_S of motion over the evidence window (``ev``, see N_EV)
-    with today's axis and δ.
+    with today's axis and δ; without magnetometers sooner and more often while the window is young
+    (EV_MIN_ROWS_EARLY).
 
     Both low-passes run fast while the axis is not converged (old δ from a wrong axis is worthless)
     and slow down to their full time constants over the seconds after convergence.
@@ -741,7 +749,11 @@ def heading_and_branch(
                 ev[pos, EV_JOINT + k] = st[A_JF + N_JCOL + k]
             st[A_EV_POS] = (pos + 1) % N_EV
             st[A_EV_N] = min(st[A_EV_N] + 1.0, N_EV)
-        if st[A_EV_MT] - st[A_EV_EVAL] >= EV_EVERY_S and st[A_EV_N] >= EV_MIN_ROWS:
+        young = not mag_recent and st[A_EV_N] < EV_EARLY_ROWS
+        every = EV_EVERY_EARLY_S if young else EV_EVERY_S
+        if st[A_EV_MT] - st[A_EV_EVAL] >= every and st[A_EV_N] >= (
+            EV_MIN_ROWS_EARLY if young else EV_MIN_ROWS
+        ):
             st[A_EV_EVAL] = st[A_EV_MT]
             score_branches(st, ev, j1, st[A_DELTA], work, not converged)
             score_joint_branches(

@@ -261,6 +261,18 @@ def test_short_free_motion_with_soft_tissue_and_magnetometers() -> None:
         assert _rmse(err, remove_offset=True) < 4.0, seed
 
 
+def test_short_walks_without_magnetometers_take_the_heading_branch_within_the_first_stride() -> None:
+    """12 s of walking, 6D: the heading branch is a coin toss at the first step. Scored only from
+    0.5 s of motion and every 0.25 s, the wrong one read the first flexion mirrored for 0.4-0.6 s
+    (10-16° off; whole RMSE 1.7, 0.4, 0.5, 1.8, 1.6, 2.2° on seeds 0-5 at 681b3a6, mean 1.37°).
+    Scored from 0.24 s and every 0.1 s while the evidence is young: mean 0.82°."""
+    rmse = []
+    for seed in range(6):
+        truth, result = _run(seed, exercise="walking", duration_s=12.0, magnetometer=False)
+        rmse.append(_rmse(result.angle_deg - truth.angle_deg, remove_offset=True))
+    assert np.mean(rmse) < 1.1, rmse
+
+
 def test_short_squats_without_magnetometers_keep_the_branch_of_an_unconverged_axis() -> None:
     """12 s of squats, 6D, soft tissue: before the cloud converges its axis is 10-15° off, and the
     residual of that axis made the wrong heading branch look better (in a squat the wrong branch's
