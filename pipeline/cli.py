@@ -29,6 +29,7 @@ OUTPUT_COLUMNS = (
     "axis_spread_deg",
     "converged",
     "zero_pose_bias_deg",
+    "zero_pending",
 )
 
 
@@ -69,9 +70,10 @@ def write_result_csv(result: Result, path: Path) -> None:
             result.axis_spread_deg,
             result.converged.astype(np.float64),
             result.zero_pose_bias_deg,
+            result.zero_pending.astype(np.float64),
         ]
     )
-    fmt = ["%.6f", "%.4f"] + ["%.6f"] * 6 + ["%.3f", "%d", "%.4f"]
+    fmt = ["%.6f", "%.4f"] + ["%.6f"] * 6 + ["%.3f", "%d", "%.4f", "%d"]
     np.savetxt(path, cols, delimiter=",", header=",".join(OUTPUT_COLUMNS), comments="", fmt=fmt)
 
 

@@ -53,6 +53,7 @@ from pipeline.kernel import (
     O_ROM_MIN,
     O_SPREAD,
     O_STILL,
+    O_ZERO_PENDING,
     run_block,
 )
 from pipeline.mag_frame import MagFrameCheck
@@ -191,6 +192,9 @@ class Frame:
         zero_pose_bias_deg: α_b of α = α_m + α_b.
         still: both sensors still.
         events: names of what happened at this sample (EVENT_NAMES).
+        zero_pending: the axis re-initialised (a sensor slipped or was re-strapped) and the zero is
+            not yet re-anchored on the new axis: the angle's offset is not to be trusted until this
+            clears (about 5-10 s of motion; README, zero pose).
     """
 
     t: float
@@ -207,6 +211,7 @@ class Frame:
     zero_pose_bias_deg: float
     still: bool
     events: tuple[str, ...]
+    zero_pending: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -283,7 +288,8 @@ class Result:
 
     Attributes:
         t: (N,) s; angle_deg: (N,) flexion; j1, j2: (N, 3); axis_spread_deg: (N,);
-        converged: (N,) bool; q1, q2: (N, 4) wxyz q_earth_sensor; summary: Summary.
+        converged: (N,) bool; q1, q2: (N, 4) wxyz q_earth_sensor; summary: Summary;
+        zero_pending: (N,) bool, Frame.zero_pending.
     """
 
     t: FloatArray
@@ -296,6 +302,7 @@ class Result:
     q2: FloatArray
     zero_pose_bias_deg: FloatArray
     summary: Summary
+    zero_pending: NDArray[np.bool_]
 
 
 def _events(bits: int) -> tuple[str, ...]:
@@ -581,6 +588,7 @@ class KneePipeline:
             zero_pose_bias_deg=float(o[O_BIAS]),
             still=bool(o[O_STILL]),
             events=_events(int(o[O_EVENTS])),
+            zero_pending=bool(o[O_ZERO_PENDING]),
         )
 
     def process_block(self, rec: Recording) -> Result:
@@ -672,6 +680,7 @@ class KneePipeline:
             q2=q2,
             zero_pose_bias_deg=out[:, O_BIAS].copy(),
             summary=self.summary(),
+            zero_pending=out[:, O_ZERO_PENDING] != 0.0,
         )
 
 
@@ -738,4 +747,5 @@ def _concat(parts: list[Result]) -> Result:
         q2=np.concatenate([p.q2 for p in parts]),
         zero_pose_bias_deg=np.concatenate([p.zero_pose_bias_deg for p in parts]),
         summary=parts[-1].summary,
+        zero_pending=np.concatenate([p.zero_pending for p in parts]),
     )

@@ -216,7 +216,11 @@ class LiveSession:
             self.flush_chunk()
         f = self.pipe.update(s)
         self.last_t = s.t
-        flags = (wire.FLAG_CONVERGED if f.converged else 0) | (wire.FLAG_STILL if f.still else 0)
+        flags = (
+            (wire.FLAG_CONVERGED if f.converged else 0)
+            | (wire.FLAG_STILL if f.still else 0)
+            | (wire.FLAG_ZERO_PENDING if f.zero_pending else 0)
+        )
         self.frames.append(
             (
                 f.t, t_wall, f.angle_deg, f.j1, f.j2, f.axis_spread_deg, f.rom_min_deg, f.rom_max_deg,

@@ -429,5 +429,6 @@ def _latest(rec: Any) -> dict[str, Any]:
         "j2": [float(x) for x in rec["j2"]],
         "axis_spread_deg": num(rec["axis_spread_deg"]),
         "converged": bool(int(rec["flags"]) & wire.FLAG_CONVERGED),
+        "zero_pending": bool(int(rec["flags"]) & wire.FLAG_ZERO_PENDING),
         "samples": int(rec["index"]) + 1,
     }

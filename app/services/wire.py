@@ -31,7 +31,7 @@ FRAME_DTYPE = np.dtype(
         ("q2", "<f8", (4,)),  # q_earth_sensor2, wxyz
         ("index", "<u4"),  # sample number in the session, from 0 (gaps mean dropped frames)
         ("reps", "<u4"),
-        ("flags", "<u4"),  # bit 0: converged, bit 1: still
+        ("flags", "<u4"),  # bit 0: converged, bit 1: still, bit 2: zero pending (after a slip)
         ("reserved", "<u4"),
     ]
 )
@@ -44,6 +44,7 @@ TAG_ANGLES = b"KTA1"
 TAG_PARTICLES = b"KTP1"
 FLAG_CONVERGED = 1
 FLAG_STILL = 2
+FLAG_ZERO_PENDING = 4  # the axis re-initialised and the zero is not yet re-anchored
 _HEADER = struct.Struct("<4sI")
 
 
@@ -79,6 +80,7 @@ def angles_json(records: np.ndarray) -> list[str]:
             "axis_spread_deg": _num(spread),
             "converged": bool(flags & FLAG_CONVERGED),
             "still": bool(flags & FLAG_STILL),
+            "zero_pending": bool(flags & FLAG_ZERO_PENDING),
             "rom_min_deg": _num(rmin),
             "rom_max_deg": _num(rmax),
             "reps": reps,

@@ -234,6 +234,7 @@ function render() {
     trim([state.t, state.angle], cut);
     charts.angle.setData([state.t, state.angle]);
     setText("#angle", fmt(f.angle, 0));
+    showAngleState(f.flags);
     setText("#rom-min", fmt(nan(f.romMin), 0));
     setText("#rom-max", fmt(nan(f.romMax), 0));
     setText("#rom-range", Number.isNaN(f.romMin) ? "–" : fmt(f.romMax - f.romMin, 0));
@@ -254,6 +255,30 @@ function render() {
 }
 
 const nan = (x) => (Number.isNaN(x) ? null : x);
+
+// frame flags (docs/websocket.md): bit 0 converged, bit 2 zero pending (after a sensor slip)
+const FLAG_CONVERGED = 1;
+const FLAG_ZERO_PENDING = 4;
+
+/** How far the shown angle can be trusted: the axis still searched, the zero re-found, or tracking. */
+function showAngleState(flags) {
+  let text = "tracking";
+  let kind = "ok";
+  if (flags & FLAG_ZERO_PENDING) {
+    text = "sensor moved: re-finding zero";
+    kind = "warn";
+  } else if (!(flags & FLAG_CONVERGED)) {
+    text = "finding knee axis";
+    kind = "warn";
+  }
+  const b = $("#angle-state");
+  b.hidden = false;
+  if (b.textContent !== text) {
+    b.textContent = text;
+    b.className = `badge ${kind}`;
+    $("#angle").classList.toggle("unsure", kind !== "ok");
+  }
+}
 
 function setText(sel, text) {
   const e = $(sel);
@@ -464,6 +489,8 @@ async function showResults() {
   }
   $("#stale").hidden = true;
   $("#zero").hidden = true;
+  $("#angle-state").hidden = true; // a live state; the results are the whole session's
+  $("#angle").classList.remove("unsure");
   $("#stop").hidden = true;
   const frame = $("#viser");
   frame.removeAttribute("src");

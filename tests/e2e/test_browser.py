@@ -224,6 +224,7 @@ def test_upload_shows_progress_then_results(page: Any, dashboard: Dashboard, tmp
     assert page.get_by_test_id("reps").inner_text() == str(row["reps"])
     assert page.get_by_test_id("spread").inner_text() == f"{row['axis_spread_deg']:.1f}"
     assert page.get_by_test_id("viser").is_hidden()  # no 3-D server for a finished session
+    assert page.get_by_test_id("angle-state").is_hidden()  # a live state only
     _wait_for(lambda: _chart_pixels(page, "#angle-chart") > 200, 10, "the results chart to draw")
 
 
@@ -296,6 +297,9 @@ def test_live_squats_session_end_to_end(page: Any, dashboard: Dashboard) -> None
     )
     rom1 = _number(page.get_by_test_id("rom-range").inner_text())
     assert rom1 is not None and rom1 >= rom0 and rom1 > 20
+    # the frames' flags say how far the angle can be trusted: by now the axis has converged
+    state = page.get_by_test_id("angle-state")
+    _wait_for(lambda: state.inner_text() == "tracking", 20, "the angle state to read tracking")
 
     # The 3-D view: viser's client in the iframe, same origin through /viser/{id}/, renders the leg.
     frame = page.frame_locator('[data-testid="viser"]')

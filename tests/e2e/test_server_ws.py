@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import io
 import time
 
 import numpy as np
@@ -10,6 +11,8 @@ import orjson
 import websockets
 
 from app.services import wire
+from pipeline.recording import write_csv
+from pipeline.simulate import SimParams, simulate
 from tests.e2e.conftest import LiveServer
 
 
@@ -109,6 +112,42 @@ def test_json_viewer_and_zero_pose_control(live_server: LiveServer) -> None:
     assert any(m["type"] == "particles" and len(m["j1"]) <= 256 for m in got)
     assert reply["ok"] is True and isinstance(reply["zero_pose_bias_deg"], float)
     assert any(e["kind"] == "zero_pose_set" for e in events)
+
+
+def test_a_slip_in_an_uploaded_walk_reaches_the_viewer_as_zero_pending(live_server: LiveServer) -> None:
+    """The thigh sensor slips at 25 s: every frame from the re-initialisation until the zero is
+    re-anchored on the new axis says so, and none before. (An upload's pipeline seed is random: over
+    seeds 0-19 the zero came back at 30.4-35.0 s; the re-anchoring waits at most 15 s of converged axis.)"""
+    sim = simulate(SimParams(exercise="walking", duration_s=50.0, slip_at_s=25.0), np.random.default_rng(1))
+    buf = io.StringIO()
+    write_csv(sim.recording, buf)
+    with live_server.client() as c:
+        r = c.post("/api/recordings?start=false", files={"file": ("slip.csv", buf.getvalue().encode())})
+        assert r.status_code == 201, r.text
+        sid = r.json()["id"]
+
+        async def run() -> list[dict]:
+            got: list[dict] = []
+            async with websockets.connect(live_server.ws(f"/ws/sessions/{sid}?format=json")) as ws:
+                # (run alone on a cold numba cache, the worker compiles the kernels first)
+                await asyncio.to_thread(c.post, f"/api/sessions/{sid}/start", timeout=120)
+                while True:
+                    m = orjson.loads(await asyncio.wait_for(ws.recv(), timeout=120))
+                    got.append(m)
+                    if m["type"] == "status" and m["status"] in ("completed", "failed"):
+                        return got
+
+        got = asyncio.run(run())
+        latest = c.get(f"/api/sessions/{sid}").json()
+    assert got[-1]["status"] == "completed", got[-1]
+    angles = [m for m in got if m["type"] == "angle"]
+    assert len(angles) >= 0.95 * len(sim.recording)
+    t = np.array([m["t"] for m in angles])
+    pending = np.array([m["zero_pending"] for m in angles])
+    assert pending.any() and not pending[t < 25.0].any()
+    assert 25.0 < t[pending].min() < 29.0 and t[pending].max() < 45.0 and not pending[-1]
+    assert any(m["type"] == "event" and m["event"] == "axis_reinitialised" for m in got)
+    assert latest["status"] == "completed"
 
 
 def test_unknown_session_websocket_closes_with_4404(live_server: LiveServer) -> None:

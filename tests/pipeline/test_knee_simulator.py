@@ -72,6 +72,11 @@ def test_reconverges_after_a_sensor_slip() -> None:
     assert _rmse(err, remove_offset=True) < 2.0
     # the zero is re-anchored on the extended-knee minimum, not left where the old mounting put it
     assert abs(float(np.mean(err))) < 10.0
+    # ... and until then every row says so: zero_pending from the slip's detection to the re-anchoring
+    pending = np.flatnonzero(result.zero_pending)
+    assert pending.size and not result.zero_pending[truth.t < 30.0].any()
+    assert np.all(np.diff(pending) == 1)  # one stretch
+    assert 30.0 < truth.t[pending[0]] < 34.0 and 34.0 < truth.t[pending[-1]] < 45.0
 
 
 def test_no_false_reinitialisation_with_soft_tissue() -> None:
