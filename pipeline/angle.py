@@ -126,7 +126,10 @@ A_JF = A_JF_ON + 1  # 2 × N_JCOL slots: the two stages of the joint-row low-pas
 A_WIN_WAIT = A_JF + 2 * N_JCOL  # s (converged) since the window after a slip opened
 A_WIN_U = A_WIN_WAIT + 1  # the output unwrapped over the window (rad) ...
 A_WIN_PREV = A_WIN_U + 1  # ... and the output it was unwrapped from last
-N_ASTATE = A_WIN_PREV + 1
+A_CK1 = A_WIN_PREV + 1  # 1 + the basis axis eq. 3.9's c was built from last sample, sensor 1 (0: none)
+A_CK2 = A_CK1 + 1  # ... sensor 2
+A_WIN_DELTA = A_CK2 + 1  # δ + branch·π (rad) when the window after a slip (re)started
+N_ASTATE = A_WIN_DELTA + 1
 EV_JOINT = 10  # first joint-evidence column of the window rows
 SAME_AXIS_COS = math.cos(math.radians(30.0))  # an axis that did not slip is back within this
 
@@ -154,6 +157,10 @@ WIN_S = 4.0
 #: s after re-convergence from which the window takes the axis as it is, settled or not (a knee
 #: whose cloud stays wide must get its zero back too)
 WIN_MAX_WAIT_S = 15.0
+#: ... and it starts again while δ moves more than this (rad) within it: a heading that still
+#: relaxes onto the new axis moves the angle's offset with it (9D walk seed 19: δ settling over 8 s
+#: after re-convergence, the zero came back 6.3° off)
+WIN_DELTA_TOL = math.radians(1.0)
 FLEX_RELOCK_COS = math.cos(math.radians(20.0))  # the locked f belongs to the axis lines it was decided on
 
 # quaternion rows in the (6, 4) array `zq`
@@ -300,13 +307,19 @@ def wrap_pi(a: float) -> float:
 
 
 @nb.njit(cache=True)
-def _c_vector(j: FloatArray, c: FloatArray) -> None:
-    """c := unit vector ⟂ j built from the basis axis least aligned with j (eq. 3.9's arbitrary c)."""
+def c_basis(j: FloatArray) -> int:
+    """The basis axis (0, 1, 2) least aligned with j: eq. 3.9's arbitrary c is built from it."""
     k = 0
     if abs(j[1]) < abs(j[k]):
         k = 1
     if abs(j[2]) < abs(j[k]):
         k = 2
+    return k
+
+
+@nb.njit(cache=True)
+def _c_vector(j: FloatArray, k: int, c: FloatArray) -> None:
+    """c := unit vector ⟂ j built from basis axis k (eq. 3.9's arbitrary c)."""
     e0, e1, e2 = 0.0, 0.0, 0.0
     if k == 0:
         e0 = 1.0
@@ -326,11 +339,22 @@ def eq39_angle(r1: FloatArray, r2c: FloatArray, j1: FloatArray, j2s: FloatArray,
     """α_m (rad): signed angle from R1(j1×c₁) to R2c(j2s×c₂) about the mean earth axis (eq. 3.9).
 
     ``r2c`` is the heading-corrected sensor-2 orientation, ``j2s`` = s·j2 signed so R1 j1 ≈ R2c j2s.
-    ``work`` is a (6, 3) scratch array.
+    ``work`` is a (6, 3) scratch array. c_n is built from ``c_basis(j_n)``.
+    """
+    return eq39_angle_c(r1, r2c, j1, j2s, c_basis(j1), c_basis(j2s), work)
+
+
+@nb.njit(cache=True)
+def eq39_angle_c(
+    r1: FloatArray, r2c: FloatArray, j1: FloatArray, j2s: FloatArray, k1: int, k2: int, work: FloatArray
+) -> float:
+    """``eq39_angle`` with c₁, c₂ built from the basis axes k1, k2.
+
+    Another c shifts α_m by a constant: the zero pose, evaluated with the same c, takes it out.
     """
     c1, c2, v1, v2, a, tmp = work[0], work[1], work[2], work[3], work[4], work[5]
-    _c_vector(j1, c1)
-    _c_vector(j2s, c2)
+    _c_vector(j1, k1, c1)
+    _c_vector(j2s, k2, c2)
     tmp[0] = j1[1] * c1[2] - j1[2] * c1[1]
     tmp[1] = j1[2] * c1[0] - j1[0] * c1[2]
     tmp[2] = j1[0] * c1[1] - j1[1] * c1[0]
@@ -786,7 +810,12 @@ def heading_and_branch(
                 and _joint_decisive(cfg, st, other)
             )
             if psi_fit == psi_fit:
-                if abs(wrap_pi(st[A_DELTA] + cur * math.pi - psi_fit)) > 0.5 * math.pi:
+                # ... unless the gyros decisively keep the current branch on a trusted axis: then the
+                # fit is what is wrong (9D walk seed 15: after a slip it settled 207° off the true
+                # heading of 0.4°, flip ratio 16-18, against a gyro window 1500 times in favour of
+                # the current branch; it switched, and the walk read 52° off from then on)
+                kept = trusted and _decisive(cfg, st, cur, False)
+                if abs(wrap_pi(st[A_DELTA] + cur * math.pi - psi_fit)) > 0.5 * math.pi and not kept:
                     st[A_BRANCH] = float(other)
                     _restart_flexion_sign(st)
                     events |= EV_BRANCH
@@ -859,6 +888,17 @@ def angle_step(
     # carries the zero over the slip instead (note_reinitialisation)
     slipped = st[A_FLEX_FROZEN] != 0.0
     alpha_0 = 0.0 if slipped else zero_pose_angle(zq, rz, j1, j2s, work, own)
+    # ... and without α₀ to take it out, a change of c's basis axis (an axis component crossing
+    # another's magnitude: j2 = (-0.142, 0.98, -0.142), 9D walk seed 10) would shift eq. 3.9 by a
+    # constant, 93° there, for good. The anchor takes the shift instead
+    k1, k2 = c_basis(j1), c_basis(j2s)
+    if slipped and st[A_ANCHOR_PENDING] == 0.0 and st[A_CK1] > 0.0:
+        k1_old, k2_old = int(st[A_CK1]) - 1, int(st[A_CK2]) - 1
+        if k1_old != k1 or k2_old != k2:
+            alpha_old = eq39_angle_c(r1, r2c, j1, j2s, k1_old, k2_old, work)
+            st[A_ANCHOR] += st[A_FLEX] * wrap_pi(alpha_old - alpha_m)
+    st[A_CK1] = k1 + 1.0
+    st[A_CK2] = k2 + 1.0
     meas = wrap_pi(alpha_m - alpha_0)
     # what eq. 3.9 read with the previous δ: the difference is δ's correction (fast while the axis
     # is new: δ from a wrong axis is worthless), which the gyro fusion must not low-pass like noise.
@@ -938,6 +978,7 @@ def angle_step(
         st[A_WIN_LEFT] = WIN_S
         st[A_WIN_MIN] = math.inf
         st[A_WIN_WAIT] = 0.0
+        st[A_WIN_DELTA] = st[A_DELTA_FULL]
     target = f * meas + st[A_ANCHOR]
     if st[A_ALPHA_INIT] != 0.0:
         # meas is wrapped to ±π; keep the target on the output's own turn, so no reset ever jumps
@@ -962,11 +1003,13 @@ def angle_step(
         st[A_ALPHA] = wrap_pi(pred + gain * wrap_pi(target - pred))  # a knee angle: within ±180°
     if st[A_WIN_LEFT] > 0.0 and converged:
         st[A_WIN_WAIT] += dt
-        if spread_rad >= 0.4 * cfg[K_CONV_HINT] and st[A_WIN_WAIT] < WIN_MAX_WAIT_S:
+        moved = abs(wrap_pi(st[A_DELTA_FULL] - st[A_WIN_DELTA])) > WIN_DELTA_TOL
+        if (spread_rad >= 0.4 * cfg[K_CONV_HINT] or moved) and st[A_WIN_WAIT] < WIN_MAX_WAIT_S:
             # the new axis is not settled: its angle's offset still moves (6D: its heading with it),
             # and a minimum from now would not be the settled angle's. Start the window again
             st[A_WIN_LEFT] = WIN_S
             st[A_WIN_MIN] = math.inf
+            st[A_WIN_DELTA] = st[A_DELTA_FULL]
         # the output's minimum, as the ring before the slip holds it (eq. 3.9 alone is noisier, and
         # its minimum lower, while the new axis still settles), unwrapped: with the new axis's
         # offset the output may pass ±180°

@@ -28,6 +28,7 @@ class Stage:
         self.zq[angle_stage.ZQ1] = Rotation.from_matrix(R1_ZERO).as_quat(scalar_first=True)
         self.zq[angle_stage.ZQ2] = Rotation.from_matrix(R2_ZERO).as_quat(scalar_first=True)
         self.scratch = [np.empty((3, 3)), np.empty((6, 3)), np.empty(3)]
+        self.j1 = J1.copy()
 
     def step(self, delta_deg: float, *, converged: bool, spread_deg: float = 10.0) -> float:
         """One 10 ms sample with the hinge heading δ now at ``delta_deg``; returns the output, deg."""
@@ -38,7 +39,7 @@ class Stage:
         r2c, work, j2s = self.scratch
         zero = np.zeros(3)
         angle_stage.angle_step(
-            self.cfg, self.st, self.zq, R1, R2, J1, J2, zero, zero, 0.01, converged,
+            self.cfg, self.st, self.zq, R1, R2, self.j1, J2, zero, zero, 0.01, converged,
             math.radians(spread_deg), r2c, rz, work, j2s, prev,
         )  # fmt: skip
         return math.degrees(self.st[angle_stage.A_ALPHA])
@@ -147,3 +148,31 @@ def test_after_a_slip_the_zero_comes_back_even_if_the_axis_never_settles() -> No
     out = _steps(stage, int((angle_stage.WIN_S + 2.0) * 100), -30.0, 3.0)
     assert stage.st[angle_stage.A_WIN_LEFT] <= 0.0
     assert math.isclose(out, 40.0, abs_tol=0.2)  # the zero moved so its minimum is the old 40°
+
+
+def test_after_a_slip_a_new_basis_for_eq_3_9s_c_does_not_move_the_zero() -> None:
+    """Eq. 3.9 builds c from the basis axis least aligned with j: J1 = (0, 1, 0) ties x and z, and
+    a wobble of 1e-4 switches between them, which shifts eq. 3.9 by a constant (90° here). Before a
+    slip the zero pose, evaluated with the same c, takes it out; after one the anchor carries the
+    zero, and the shift stayed in the output (9D walk seed 10: the zero 91° off for good)."""
+    stage, _ = _slipped_stage(-30.0)
+    out = _steps(stage, 600, 0.0, 0.5)
+    assert stage.st[angle_stage.A_WIN_LEFT] <= 0.0 and math.isclose(out, 40.0, abs_tol=0.2)
+    for wobble in (1e-4, -1e-4, 0.0, 1e-4):
+        stage.j1 = np.array([wobble, 1.0, 0.0]) / math.hypot(wobble, 1.0)
+        assert math.isclose(_steps(stage, 50, 0.0, 0.5), 40.0, abs_tol=0.2), wobble
+
+
+def test_after_a_slip_the_zero_waits_for_a_settled_heading() -> None:
+    """The new cloud is tight at once, but δ still relaxes onto it (from -10° to 0° over 8 s): the
+    angle's offset moves with δ, and a window minimum taken meanwhile would put the zero off (9D walk
+    seed 19: 6.3°). The window starts again while δ moves more than WIN_DELTA_TOL within it."""
+    stage, low = _slipped_stage(-10.0)
+    assert low < -2.0
+    for k in range(800):
+        _steps(stage, 1, -10.0 + 10.0 * k / 800, 0.5)
+    assert stage.st[angle_stage.A_WIN_LEFT] > 0.0  # not re-anchored while δ moved
+    out = _steps(stage, 600, 0.0, 0.5)
+    assert stage.st[angle_stage.A_WIN_LEFT] <= 0.0
+    # the last window started with δ within WIN_DELTA_TOL of its end: so much of the offset remains
+    assert abs(out - 40.0) < 0.2 * abs(low), (out, low)

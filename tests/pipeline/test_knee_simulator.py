@@ -255,6 +255,22 @@ def test_slip_keeps_the_extended_knee_zero_over_seeds(magnetometer: bool) -> Non
         assert abs(after - before) < 3.5, (seed, before, after)
 
 
+def test_slip_keeps_the_zero_where_eq_3_9s_basis_or_a_wrong_heading_fit_moved_it() -> None:
+    """9D walks, slip at 30 s. Seed 10: a component of the new j2 crossed another's magnitude, and
+    eq. 3.9's c switched basis while the anchor carried the zero (91° off from 40 s on, dede288).
+    Seed 15: 20 s after the slip the relative-orientation fit settled 207° off the true heading,
+    refuted the magnetometers and switched the branch against a gyro window 1500 times in favour of
+    the current one (52° off from 53.6 s). Seed 19: the zero was re-anchored while δ still relaxed
+    (2.4° off, after the basis switch had partly made up for it)."""
+    for seed in (10, 15, 19):
+        truth, result = _run(seed, exercise="walking", duration_s=60.0, slip_at_s=30.0)
+        err = result.angle_deg - truth.angle_deg
+        before = float(np.mean(err[(truth.t >= 10.0) & (truth.t < 30.0)]))
+        after = float(np.mean(err[truth.t >= 50.0]))
+        assert abs(after - before) < 2.0, (seed, before, after)
+        assert not result.zero_pending[truth.t >= 50.0].any(), seed
+
+
 def test_short_free_motion_with_soft_tissue_and_magnetometers() -> None:
     """12 s of free leg motion: the warm start seeds the relative rate's direction (a hinge turns
     about j2 relative to the thigh whatever the hip does), not each gyro's, whose dominant direction
