@@ -592,8 +592,16 @@ def _restart_flexion_sign(st: FloatArray) -> None:
 
     Not after a re-initialisation (until the next zero pose): the excursions would be measured
     against a zero pose of the old mounting; f is carried over the slip instead (see angle_step).
+    There the anchor that carries the zero belongs to the old geometry: the window that re-anchors
+    it opens again (6D walk seed 8: re-anchored on the wrong branch, which the gyros refuted 3 s
+    later, and the zero stayed 69° off).
     """
     if st[A_FLEX_FROZEN] != 0.0:
+        if st[A_ANCHOR_PENDING] == 0.0 and math.isfinite(st[A_PRE_MIN]):
+            st[A_WIN_LEFT] = WIN_S
+            st[A_WIN_MIN] = math.inf
+            st[A_WIN_WAIT] = 0.0
+            st[A_WIN_DELTA] = st[A_DELTA_FULL]
         return
     st[A_FLEX_LOCKED] = 0.0
     st[A_FLEX_POS] = 0.0

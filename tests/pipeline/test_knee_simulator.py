@@ -271,6 +271,18 @@ def test_slip_keeps_the_zero_where_eq_3_9s_basis_or_a_wrong_heading_fit_moved_it
         assert not result.zero_pending[truth.t >= 50.0].any(), seed
 
 
+def test_a_branch_refuted_after_the_re_anchoring_re_anchors_the_zero_again() -> None:
+    """6D walk, seed 8: the slip carried the wrong heading branch over, the zero was re-anchored on
+    its mirrored reading at 39.9 s, and the gyros refuted the branch at 43 s: the zero then stayed
+    69° off (9ef7262). A branch change while the anchor carries the zero opens the window again."""
+    truth, result = _run(8, exercise="walking", duration_s=60.0, slip_at_s=30.0, magnetometer=False)
+    err = result.angle_deg - truth.angle_deg
+    before = float(np.mean(err[(truth.t >= 10.0) & (truth.t < 30.0)]))
+    after = float(np.mean(err[truth.t >= 50.0]))
+    assert abs(after - before) < 2.0, (before, after)
+    assert not result.zero_pending[truth.t >= 50.0].any()
+
+
 def test_short_free_motion_with_soft_tissue_and_magnetometers() -> None:
     """12 s of free leg motion: the warm start seeds the relative rate's direction (a hinge turns
     about j2 relative to the thigh whatever the hip does), not each gyro's, whose dominant direction
