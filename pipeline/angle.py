@@ -1063,6 +1063,13 @@ def angle_step(
 
 
 @nb.njit(cache=True)
+def zero_pending(st: FloatArray) -> bool:
+    """From an axis re-initialisation until the zero is re-anchored on the new axis (the window
+    after re-convergence has closed; it opens again on a later change of branch)."""
+    return bool(st[A_ANCHOR_PENDING] != 0.0 or st[A_WIN_LEFT] > 0.0)
+
+
+@nb.njit(cache=True)
 def note_reinitialisation(st: FloatArray) -> None:
     """The axis filter re-initialised: keep the recent minimum flexion and the axes from before the
     slip, re-anchor after re-convergence."""

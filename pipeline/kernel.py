@@ -14,14 +14,12 @@ from numpy.typing import NDArray
 
 from pipeline.angle import (
     A_ALPHA,
-    A_ANCHOR_PENDING,
     A_BIAS,
     A_DELTA_FULL,
     A_MAG_T,
     A_PREV_T,
     A_SIGN,
     A_T,
-    A_WIN_LEFT,
     AXIS_OK_FACTOR,
     EV_BRANCH,
     EV_ZERO_POSE,
@@ -35,6 +33,7 @@ from pipeline.angle import (
     rotz_matrix,
     track_zero_pose,
     wrap_pi,
+    zero_pending,
 )
 from pipeline.axis.model import THESIS
 from pipeline.axis.particle_filter import (
@@ -77,8 +76,7 @@ O_ROM_MAX = 13
 O_REPS = 14
 O_REP_ROM = 15
 O_DELTA = 16
-#: 1.0 from an axis re-initialisation (a slip) until the zero is re-anchored on the new axis
-O_ZERO_PENDING = 17
+O_ZERO_PENDING = 17  # 1.0 while angle.zero_pending
 N_OUT = 18
 
 EV_REP = 64
@@ -209,4 +207,4 @@ def run_block(
         out[k, O_REPS] = rst[R_REPS]
         out[k, O_REP_ROM] = rep
         out[k, O_DELTA] = math.degrees(kst[A_DELTA_FULL])
-        out[k, O_ZERO_PENDING] = 1.0 if kst[A_ANCHOR_PENDING] != 0.0 or kst[A_WIN_LEFT] > 0.0 else 0.0
+        out[k, O_ZERO_PENDING] = 1.0 if zero_pending(kst) else 0.0

@@ -194,7 +194,7 @@ class Frame:
         events: names of what happened at this sample (EVENT_NAMES).
         zero_pending: the axis re-initialised (a sensor slipped or was re-strapped) and the zero is
             not yet re-anchored on the new axis: the angle's offset is not to be trusted until this
-            clears (about 5-10 s of motion; README, zero pose).
+            clears (in simulated walks 5-10 s after the slip, up to 18 s; BENCHMARKS.md, session 17).
     """
 
     t: float
@@ -211,7 +211,7 @@ class Frame:
     zero_pose_bias_deg: float
     still: bool
     events: tuple[str, ...]
-    zero_pending: bool = False
+    zero_pending: bool
 
 
 @dataclass(frozen=True, slots=True)
