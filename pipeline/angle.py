@@ -150,8 +150,9 @@ EV_EVERY_EARLY_S = 0.1
 EV_EARLY_ROWS = 100
 
 # the axis is "roughly known" (branch evidence trusted) once its cloud is within this many
-# convergence spreads
-AXIS_OK_FACTOR = 3.0
+# convergence spreads (20°; 3 until session 17: in the first squat without magnetometers the
+# accelerometers decided 0.2 s before the cloud was within 15°, BENCHMARKS.md)
+AXIS_OK_FACTOR = 4.0
 #: s of settled axis after re-convergence whose minimum output re-anchors the zero after a slip
 WIN_S = 4.0
 #: s after re-convergence from which the window takes the axis as it is, settled or not (a knee
