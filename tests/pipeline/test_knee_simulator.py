@@ -306,6 +306,17 @@ def test_short_walks_without_magnetometers_take_the_heading_branch_within_the_fi
     assert np.mean(rmse) < 1.1, rmse
 
 
+def test_the_first_squat_takes_the_branch_the_accelerometers_see_on_a_rough_axis() -> None:
+    """12 s of squats, 6D: from 0.3 s of motion the joint-centre fit was decisive for the right
+    branch, but the cloud was not yet within 15° (3 convergence spreads) and the first squat read on
+    the wrong one (whole RMSE 4.2, 2.4, 3.0° on seeds 0, 4, 7 at 4fc2b4c; 1.4, 1.2, 1.6° within 20°)."""
+    rmse = []
+    for seed in (0, 4, 7):
+        truth, result = _run(seed, exercise="squats", duration_s=12.0, magnetometer=False)
+        rmse.append(_rmse(result.angle_deg - truth.angle_deg, remove_offset=True))
+    assert np.mean(rmse) < 2.2, rmse
+
+
 def test_short_squats_without_magnetometers_keep_the_branch_of_an_unconverged_axis() -> None:
     """12 s of squats, 6D, soft tissue: before the cloud converges its axis is 10-15° off, and the
     residual of that axis made the wrong heading branch look better (in a squat the wrong branch's
