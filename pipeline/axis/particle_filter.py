@@ -906,7 +906,17 @@ def axis_step(
         # to find the axis (start, re-initialisation, lost convergence) refine often; once the cloud
         # is tight, only look now and then for a clearly better minimum elsewhere
         searching = sc[S_CONVERGED] == 0.0 or sc[S_T_MOTION] < cfg[C_WARM_WINDOW]
-        if sc[S_BUF_N] >= cfg[C_GN_MIN]:
+        if sc[S_BUF_N] < cfg[C_GN_MIN]:
+            # too few rows for Gauss-Newton, but the relative-orientation fit rests on all data so
+            # far and gates itself (its variety): on the real hinge it is within 3-7° of the axis
+            # after 0.3 s of motion, when the cloud can still sit 55° off in another mode
+            if searching and sc[S_SINCE_GN] >= cfg[C_GN_EVERY]:
+                sc[S_SINCE_GN] = 0.0
+                if _relative_move(
+                    cfg, sc, p1, p2, logw, w, est, rng, stat, use_moves, rel, rel_scale, 0.95, 0.0
+                ):  # fmt: skip
+                    iterations = 8
+        else:
             if searching and sc[S_SINCE_GN] >= cfg[C_GN_EVERY]:
                 sc[S_SINCE_GN] = 0.0
                 if _refine_move(

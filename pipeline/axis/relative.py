@@ -244,7 +244,12 @@ def fit_relative(rel: FloatArray, j1: FloatArray, j2: FloatArray, info: FloatArr
     b = -1
     for k in range(steps):
         gap = abs((k - a + 0.5 * steps) % steps - 0.5 * steps) * 2.0 * math.pi / steps
-        if gap > TIE_GAP and (b < 0 or mis[k] < mis[b]):
+        # a second minimum of its own: a grid point on the slope of the best one's valley is none.
+        # (Early on every heading fits within MISFIT_FLOOR, and the point 45° up the slope, which
+        # turns the knee more, won the tie: the real hinge's first 0.3 s of motion fitted 19-21°
+        # off the axis, against 1-2° at the best heading)
+        local = mis[k] <= mis[(k - 1) % steps] and mis[k] <= mis[(k + 1) % steps]
+        if gap > TIE_GAP and local and (b < 0 or mis[k] < mis[b]):
             b = k
     best = a
     if b >= 0 and mis[b] + MISFIT_FLOOR <= TIE * (mis[a] + MISFIT_FLOOR) and var[b] > TIE_VARIETY * var[a]:

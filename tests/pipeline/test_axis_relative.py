@@ -119,6 +119,24 @@ def test_fit_is_not_fooled_by_a_squat() -> None:
     assert _line_error_deg(f2, j2) < 3.0
 
 
+def test_early_fit_keeps_the_best_heading_over_a_point_on_its_slope() -> None:
+    """Half a second of motion: a thigh swinging 35° about a tilted axis, the knee flexing to 28°.
+    Every heading offset fits within the misfit floor and the misfit has one valley, at the true
+    offset. A point 120° up its slope turns the knee three times as much; it is no second minimum,
+    and the fit must not take it (it did: 20-27° off the axis, as on the real hinge's first 0.3 s)."""
+    t = np.linspace(0.0, 0.5, 25)
+    tilt = np.array([-0.527, 0.249, -0.813])
+    thigh = Rotation.from_rotvec(np.outer(0.6 * np.sin(2.1 * t + 2.57), tilt / np.linalg.norm(tilt)))
+    flex = math.radians(28.0) * (1.0 - np.cos(3.8 * t)) / 2.0
+    for seed in range(4):  # mountings and noise (0.1°); the slope point was 20-27° off in each
+        pairs, j1, j2 = _hinge(thigh, flex, math.radians(30.0), seed=seed, noise_deg=0.1)
+        f1, f2, info = np.zeros(3), np.zeros(3), np.zeros(3)
+        fit_relative(_stats(pairs), f1, f2, info)
+        assert abs(math.degrees(info[0]) - 30.0) < 15.0
+        assert _line_error_deg(f1, j1) < 10.0
+        assert _line_error_deg(f2, j2) < 10.0
+
+
 def test_metropolis_uses_the_relative_misfit() -> None:
     """A move off the hinge is undone when the relative misfit counts, and kept when it does not."""
     thigh, flex = _rich()
