@@ -75,6 +75,10 @@ from pipeline.axis.sphere import (
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
+#: while the refinement window holds fewer than refine_min_samples rows, the relative-orientation fit
+#: is offered to the cloud every this many new rows (0.1 s of motion at refine_spacing_s)
+EARLY_FIT_ROWS = 5
+
 # --- indices into the float64 configuration array (built by AxisParams.to_array) ---
 C_MODEL = 0
 C_SIGMA0 = 1
@@ -910,12 +914,16 @@ def axis_step(
             # too few rows for Gauss-Newton, but the relative-orientation fit rests on all data so
             # far and gates itself (its variety): on the real hinge it is within 3-7° of the axis
             # after 0.3 s of motion, when the cloud can still sit 55° off in another mode
-            if searching and sc[S_SINCE_GN] >= cfg[C_GN_EVERY]:
-                sc[S_SINCE_GN] = 0.0
-                if _relative_move(
+            # Offered every EARLY_FIT_ROWS rows (0.1 s of motion), on a schedule of its own: the
+            # refinements' stays as it was
+            if (
+                searching
+                and int(sc[S_BUF_N]) % EARLY_FIT_ROWS == 0
+                and _relative_move(
                     cfg, sc, p1, p2, logw, w, est, rng, stat, use_moves, rel, rel_scale, 0.95, 0.0
-                ):  # fmt: skip
-                    iterations = 8
+                )
+            ):  # fmt: skip
+                iterations = 8
         else:
             if searching and sc[S_SINCE_GN] >= cfg[C_GN_EVERY]:
                 sc[S_SINCE_GN] = 0.0
