@@ -147,3 +147,17 @@ def test_angle_holds_at_rest_with_a_vertical_axis() -> None:
     assert result.converged[rest].all()
     assert np.ptp(gt[rest, 1]) < 1.5
     assert np.ptp(result.angle_deg[rest]) < 6.0
+
+
+def test_real_hinge_start_up_within_the_first_10_s(recording) -> None:  # type: ignore[no-untyped-def]
+    """Trial 02's first 10 s alone, start-up included (what a 10 s recording scores), seeds 0-7:
+    mean RMSE < 2.7° (3.03° on 83d55eb, 2.45° now). On trial 03 (seed 2), 0.3 s into the motion,
+    the cloud sat 55° off the axis in another mode while the relative-orientation fit over the same
+    data was 4° off; that fit is now offered to the cloud every 0.1 s from then, not after 0.5 s."""
+    gt = np.loadtxt(GT, delimiter=",", skiprows=1)
+    first = recording.slice(0, int(np.searchsorted(recording.t, 10.0)))
+    rmse = []
+    for seed in range(8):
+        result = process(first, seed=seed)
+        rmse.append(_rmse_after_offset(result.angle_deg, np.interp(result.t, gt[:, 0], gt[:, 1])))
+    assert float(np.mean(rmse)) < 2.7, rmse
