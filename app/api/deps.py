@@ -25,7 +25,8 @@ from datetime import UTC, datetime
 from typing import Annotated, Any
 from urllib.parse import urlsplit
 
-from fastapi import Depends, HTTPException, Path, WebSocketException, status
+from annotated_types import Ge, Le
+from fastapi import Depends, HTTPException, WebSocketException, status
 from sqlalchemy.engine import Engine
 from sqlmodel import Session
 from starlette.requests import HTTPConnection
@@ -80,7 +81,13 @@ DbDep = Annotated[Session, Depends(get_db)]
 ManagerDep = Annotated[SessionManager, Depends(get_manager)]
 HubDep = Annotated[Hub, Depends(get_hub)]
 
-IdPath = Annotated[int, Path(ge=1, le=MAX_ID)]
+# Bounds as plain constraints, not a shared ``Path()`` FieldInfo: FastAPI 0.168 builds a route's
+# parameters lazily, at its first request, from copies of the alias's FieldInfo. Once in CI (a cold
+# numba cache: a live session compiling its kernels, the test taking 60 s) that build met a plain
+# FieldInfo carrying the share-link route's alias "link_id", which pydantic warns about and the tests
+# treat as an error; why only then is not known. Without a FieldInfo in the alias there is none to
+# share. The routes' paths make these path parameters either way; the 422 for 0 or 2**31 is the same.
+IdPath = Annotated[int, Ge(1), Le(MAX_ID)]
 
 
 # --- who is asking ----------------------------------------------------------------------------------
