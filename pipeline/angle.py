@@ -129,7 +129,8 @@ A_WIN_PREV = A_WIN_U + 1  # ... and the output it was unwrapped from last
 A_CK1 = A_WIN_PREV + 1  # 1 + the basis axis eq. 3.9's c was built from last sample, sensor 1 (0: none)
 A_CK2 = A_CK1 + 1  # ... sensor 2
 A_WIN_DELTA = A_CK2 + 1  # δ + branch·π (rad) when the window after a slip (re)started
-N_ASTATE = A_WIN_DELTA + 1
+A_F_PRE = A_WIN_DELTA + 1  # f before the slip, with the axes of A_PRE_J1 (see angle_step)
+N_ASTATE = A_F_PRE + 1
 EV_JOINT = 10  # first joint-evidence column of the window rows
 SAME_AXIS_COS = math.cos(math.radians(30.0))  # an axis that did not slip is back within this
 
@@ -988,6 +989,30 @@ def angle_step(
         st[A_WIN_MIN] = math.inf
         st[A_WIN_WAIT] = 0.0
         st[A_WIN_DELTA] = st[A_DELTA_FULL]
+    elif (
+        st[A_FLEX_FROZEN] != 0.0
+        and st[A_ANCHOR_PENDING] == 0.0
+        and converged
+        and spread_rad < 0.4 * cfg[K_CONV_HINT]
+    ):
+        # ... and from then on, while f is carried over the slip: a tight cloud can still sit in a
+        # wrong mode when the zero is anchored (9D walk seed 17: 36° off at a spread of 1.6°, the kept
+        # axis's line too far from its old one to tell, and 8 s later on the axis with j1 reversed:
+        # the walk read mirrored for good, its zero 58° off). Once the kept axis is back on its old
+        # line, f is the old f times the sign it came back with, and the zero is matched again
+        c1, c2 = _axes_agreement(st, A_PRE_J1, j1, j2s)
+        kept = c1 if abs(c1) >= abs(c2) else c2
+        if abs(kept) > SAME_AXIS_COS:
+            want = st[A_F_PRE] if kept > 0.0 else -st[A_F_PRE]
+            if want != f:
+                f = want
+                st[A_FLEX] = f
+                st[A_ANCHOR] = wrap_pi(st[A_ALPHA] - f * meas)
+                _store_axes(st, A_LOCK_J1, j1, j2s)
+                st[A_WIN_LEFT] = WIN_S
+                st[A_WIN_MIN] = math.inf
+                st[A_WIN_WAIT] = 0.0
+                st[A_WIN_DELTA] = st[A_DELTA_FULL]
     target = f * meas + st[A_ANCHOR]
     if st[A_ALPHA_INIT] != 0.0:
         # meas is wrapped to ±π; keep the target on the output's own turn, so no reset ever jumps
@@ -1080,6 +1105,7 @@ def note_reinitialisation(st: FloatArray) -> None:
         slot = A_SNAP + 6 * ((int(st[A_RING_POS]) - RING_SKIP) % N_RING)
         for k in range(6):
             st[A_PRE_J1 + k] = st[slot + k]
+        st[A_F_PRE] = st[A_FLEX]
     st[A_ANCHOR_PENDING] = 1.0
     st[A_FLEX_FROZEN] = 1.0
     pos = int(st[A_RING_POS])

@@ -29,17 +29,22 @@ class Stage:
         self.zq[angle_stage.ZQ2] = Rotation.from_matrix(R2_ZERO).as_quat(scalar_first=True)
         self.scratch = [np.empty((3, 3)), np.empty((6, 3)), np.empty(3)]
         self.j1 = J1.copy()
+        self.m, self.j2 = M, J2  # sensor 2's mounting on the shank and its axis (a slip changes both)
 
-    def step(self, delta_deg: float, *, converged: bool, spread_deg: float = 10.0) -> float:
-        """One 10 ms sample with the hinge heading δ now at ``delta_deg``; returns the output, deg."""
+    def step(
+        self, delta_deg: float, *, converged: bool, spread_deg: float = 10.0, flex_deg: float = 40.0
+    ) -> float:
+        """One 10 ms sample with the hinge heading δ now at ``delta_deg`` and the knee at ``flex_deg``
+        (the thigh as in R1); returns the output, deg."""
         prev = self.st[angle_stage.A_DELTA_FULL]
         self.st[angle_stage.A_DELTA_FULL] = math.radians(delta_deg)
         rz = np.empty((3, 3))
         angle_stage.rotz_matrix(self.st[angle_stage.A_DELTA_FULL], rz)
         r2c, work, j2s = self.scratch
         zero = np.zeros(3)
+        r2 = R1 @ Rotation.from_euler("y", flex_deg, degrees=True).as_matrix() @ self.m
         angle_stage.angle_step(
-            self.cfg, self.st, self.zq, R1, R2, self.j1, J2, zero, zero, 0.01, converged,
+            self.cfg, self.st, self.zq, R1, r2, self.j1, self.j2, zero, zero, 0.01, converged,
             math.radians(spread_deg), r2c, rz, work, j2s, prev,
         )  # fmt: skip
         return math.degrees(self.st[angle_stage.A_ALPHA])
@@ -176,3 +181,30 @@ def test_after_a_slip_the_zero_waits_for_a_settled_heading() -> None:
     assert stage.st[angle_stage.A_WIN_LEFT] <= 0.0
     # the last window started with δ within WIN_DELTA_TOL of its end: so much of the offset remains
     assert abs(out - 40.0) < 0.2 * abs(low), (out, low)
+
+
+def test_after_a_slip_f_follows_the_kept_axis_back_onto_its_line() -> None:
+    """The zero is anchored on a tight cloud that is still in a wrong mode: the kept (thigh) axis 36°
+    off its old line, reversed, too far to tell f by. When the cloud reaches the axis, j1 reversed,
+    f must follow (eq. 3.9 changes sign with both axes): the knee then flexing from 40° to 60° must
+    read 60°, not 20° (9D walk seed 17 read mirrored after its slip, its zero 58° off)."""
+    stage = Stage()
+    _steps(stage, 700, 0.0, 0.5)
+    angle_stage.note_reinitialisation(stage.st)
+    # sensor 2 slipped: a new mounting, its axis far from its old line (|cos| < 0.5), and found
+    stage.m = M @ Rotation.from_euler("y", 75.0, degrees=True).as_matrix()
+    stage.j2 = stage.m.T @ J1
+    assert abs(float(stage.j2 @ J2)) < 0.5
+    tilt = Rotation.from_euler("x", 36.0, degrees=True).as_matrix()
+    stage.j1 = -(tilt @ J1)  # reversed and 36° off: |cos| = 0.81 < SAME_AXIS_COS
+    _steps(stage, 1, 0.0, 0.5)  # re-converged: anchored, f kept
+    f_anchored = stage.st[angle_stage.A_FLEX]
+    stage.j1 = -J1.copy()  # the cloud on the axis, j1 reversed
+    _steps(stage, 600, 0.0, 0.5)  # the window's 4 s and more, at 40°
+    assert stage.st[angle_stage.A_FLEX] == -f_anchored
+    assert stage.st[angle_stage.A_WIN_LEFT] <= 0.0
+    for k in range(1, 201):  # flex to 60° over 1 s, then hold (the gyro rates are zero here: the
+        # output follows eq. 3.9 through the fusion's 0.3 s low-pass)
+        stage.st[angle_stage.A_T] += 0.01
+        out = stage.step(0.0, converged=True, spread_deg=0.5, flex_deg=40.0 + 0.2 * min(k, 100))
+    assert math.isclose(out, 60.0, abs_tol=1.0), out
