@@ -589,6 +589,16 @@ def _axes_agreement(st: FloatArray, base: int, j1: FloatArray, j2s: FloatArray) 
 
 
 @nb.njit(cache=True)
+def _open_window(st: FloatArray) -> None:
+    """(Re)open the window that re-anchors the zero after a slip: WIN_S of settled motion from now,
+    its minimum and its waiting time from scratch, δ's drift measured from today's."""
+    st[A_WIN_LEFT] = WIN_S
+    st[A_WIN_MIN] = math.inf
+    st[A_WIN_WAIT] = 0.0
+    st[A_WIN_DELTA] = st[A_DELTA_FULL]
+
+
+@nb.njit(cache=True)
 def _restart_flexion_sign(st: FloatArray) -> None:
     """The angle's geometry changed (branch or j2 sign): decide f again from new excursions.
 
@@ -600,10 +610,7 @@ def _restart_flexion_sign(st: FloatArray) -> None:
     """
     if st[A_FLEX_FROZEN] != 0.0:
         if st[A_ANCHOR_PENDING] == 0.0 and math.isfinite(st[A_PRE_MIN]):
-            st[A_WIN_LEFT] = WIN_S
-            st[A_WIN_MIN] = math.inf
-            st[A_WIN_WAIT] = 0.0
-            st[A_WIN_DELTA] = st[A_DELTA_FULL]
+            _open_window(st)
         return
     st[A_FLEX_LOCKED] = 0.0
     st[A_FLEX_POS] = 0.0
@@ -985,10 +992,7 @@ def angle_step(
         # start from the held angle; the window below then matches the extended-knee minimum
         st[A_ANCHOR] = wrap_pi(st[A_ALPHA] - f * meas)
         _store_axes(st, A_LOCK_J1, j1, j2s)  # the new mounting's axis lines carry f from here on
-        st[A_WIN_LEFT] = WIN_S
-        st[A_WIN_MIN] = math.inf
-        st[A_WIN_WAIT] = 0.0
-        st[A_WIN_DELTA] = st[A_DELTA_FULL]
+        _open_window(st)
     elif (
         st[A_FLEX_FROZEN] != 0.0
         and st[A_ANCHOR_PENDING] == 0.0
@@ -1009,10 +1013,7 @@ def angle_step(
                 st[A_FLEX] = f
                 st[A_ANCHOR] = wrap_pi(st[A_ALPHA] - f * meas)
                 _store_axes(st, A_LOCK_J1, j1, j2s)
-                st[A_WIN_LEFT] = WIN_S
-                st[A_WIN_MIN] = math.inf
-                st[A_WIN_WAIT] = 0.0
-                st[A_WIN_DELTA] = st[A_DELTA_FULL]
+                _open_window(st)
     target = f * meas + st[A_ANCHOR]
     if st[A_ALPHA_INIT] != 0.0:
         # meas is wrapped to ±π; keep the target on the output's own turn, so no reset ever jumps
