@@ -913,10 +913,9 @@ def axis_step(
         searching = sc[S_CONVERGED] == 0.0 or sc[S_T_MOTION] < cfg[C_WARM_WINDOW]
         if sc[S_BUF_N] < cfg[C_GN_MIN]:
             # too few rows for Gauss-Newton, but the relative-orientation fit rests on all data so
-            # far and gates itself (its variety): on the real hinge it is within 3-7° of the axis
-            # after 0.3 s of motion, when the cloud can still sit 55° off in another mode
-            # Offered every EARLY_FIT_ROWS rows (0.1 s of motion), on a schedule of its own: the
-            # refinements' stays as it was
+            # far and gates itself (its variety): on the real hinge it is within 4-7° of the axis
+            # after 0.3 s of motion, when the cloud can still sit 55° off in another mode. Offered
+            # every EARLY_FIT_ROWS rows, on a schedule of its own: the refinements' stays as it was
             if (
                 searching
                 and int(sc[S_BUF_N]) % EARLY_FIT_ROWS == 0
