@@ -973,47 +973,33 @@ def angle_step(
                 st[A_FLEX] = f
                 events |= EV_BRANCH
     f = st[A_FLEX]
-    if st[A_ANCHOR_PENDING] != 0.0 and converged and spread_rad < 0.4 * cfg[K_CONV_HINT]:
+    if st[A_FLEX_FROZEN] != 0.0 and converged and spread_rad < 0.4 * cfg[K_CONV_HINT]:
         # the axis re-converged after a re-initialisation (sensor slipped): the zero pose was taken
         # with the old mounting. Continue from the held angle for now, then (below) shift the zero
         # so the extended-knee minimum matches the one before the slip.
-        st[A_ANCHOR_PENDING] = 0.0
-        # usually one sensor slipped and the other kept its axis: that one's axis, the one nearer
+        # Usually one sensor slipped and the other kept its axis: that one's axis, the one nearer
         # its pre-slip line, tells whether the re-found pair has the opposite sign, which would
-        # mirror the angle. Only its line must be roughly back (a just re-converged cloud can still
-        # be 15° off); a slipped sensor's new, random axis is that near its old line in 13% of slips,
-        # and then the unslipped axis, nearer still, usually decides
+        # mirror the angle: f is the pre-slip f times the sign that axis came back with. Only its
+        # line must be roughly back (a just re-converged cloud can still be 15° off); a slipped
+        # sensor's new, random axis is that near its old line in 13% of slips, and then the
+        # unslipped axis, nearer still, usually decides. The check goes on while f is carried over
+        # the slip: a tight cloud can still sit in a wrong mode when the zero is anchored (9D walk
+        # seed 17: 36° off at a spread of 1.6°, too far to tell, and 3 s later on the axis with j1
+        # reversed; keeping f, the walk read mirrored for good, its zero 58° off)
         c1, c2 = _axes_agreement(st, A_PRE_J1, j1, j2s)
         # a zero snapshot (no converged axis then) gives c = 0: no evidence
         kept = c1 if abs(c1) >= abs(c2) else c2
-        if kept < -SAME_AXIS_COS:
-            f = -f
-            st[A_FLEX] = f
-        # start from the held angle; the window below then matches the extended-knee minimum
-        st[A_ANCHOR] = wrap_pi(st[A_ALPHA] - f * meas)
-        _store_axes(st, A_LOCK_J1, j1, j2s)  # the new mounting's axis lines carry f from here on
-        _open_window(st)
-    elif (
-        st[A_FLEX_FROZEN] != 0.0
-        and st[A_ANCHOR_PENDING] == 0.0
-        and converged
-        and spread_rad < 0.4 * cfg[K_CONV_HINT]
-    ):
-        # ... and from then on, while f is carried over the slip: a tight cloud can still sit in a
-        # wrong mode when the zero is anchored (9D walk seed 17: 36° off at a spread of 1.6°, the kept
-        # axis's line too far from its old one to tell, and 8 s later on the axis with j1 reversed:
-        # the walk read mirrored for good, its zero 58° off). Once the kept axis is back on its old
-        # line, f is the old f times the sign it came back with, and the zero is matched again
-        c1, c2 = _axes_agreement(st, A_PRE_J1, j1, j2s)
-        kept = c1 if abs(c1) >= abs(c2) else c2
+        f_kept = f
         if abs(kept) > SAME_AXIS_COS:
-            want = st[A_F_PRE] if kept > 0.0 else -st[A_F_PRE]
-            if want != f:
-                f = want
-                st[A_FLEX] = f
-                st[A_ANCHOR] = wrap_pi(st[A_ALPHA] - f * meas)
-                _store_axes(st, A_LOCK_J1, j1, j2s)
-                _open_window(st)
+            f_kept = st[A_F_PRE] if kept > 0.0 else -st[A_F_PRE]
+        if st[A_ANCHOR_PENDING] != 0.0 or f_kept != f:
+            st[A_ANCHOR_PENDING] = 0.0
+            f = f_kept
+            st[A_FLEX] = f
+            # start from the held angle; the window below then matches the extended-knee minimum
+            st[A_ANCHOR] = wrap_pi(st[A_ALPHA] - f * meas)
+            _store_axes(st, A_LOCK_J1, j1, j2s)  # the new mounting's axis lines carry f from here on
+            _open_window(st)
     target = f * meas + st[A_ANCHOR]
     if st[A_ALPHA_INIT] != 0.0:
         # meas is wrapped to ±π; keep the target on the output's own turn, so no reset ever jumps
