@@ -1078,7 +1078,8 @@ def angle_step(
 @nb.njit(cache=True)
 def zero_pending(st: FloatArray) -> bool:
     """From an axis re-initialisation until the zero is re-anchored on the new axis (the window
-    after re-convergence has closed; it opens again on a later change of branch)."""
+    after re-convergence has closed; it opens again on a later change of branch, or of f when the
+    kept axis comes back onto its old line reversed)."""
     return bool(st[A_ANCHOR_PENDING] != 0.0 or st[A_WIN_LEFT] > 0.0)
 
 

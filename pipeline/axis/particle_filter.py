@@ -274,8 +274,8 @@ class AxisParams:
     # judges the window refinements, once the knee has turned enough for it: 1 − σ₂ ≈ half the
     # variance of the flexion angle in rad², 0.02 ≈ 11° of standard deviation
     orientation_min_variety: float = 0.02
-    # the fit is offered to the cloud from this variety on (≈ 4°): a proposal, the data decide (the
-    # real hinge's first swing: 0.005, ≈ 6°, came 0.1-0.2 s after the fit was within 4° of the axis)
+    # the fit is offered to the cloud from this variety on (≈ 4°): a proposal, the data decide (0.005,
+    # ≈ 6°, until session 18: the real hinge's first 10 s read 2.30° mean over 50 runs, now 2.16°)
     orientation_offer_variety: float = 0.0025
     # the fit's heading offset decides the angle stage's branch (δ or δ + π) once it beats the other
     # branch by this ratio of misfit ratios (squats in 6D: the gyros cannot tell, see fit_relative)

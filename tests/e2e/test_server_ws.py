@@ -115,9 +115,10 @@ def test_json_viewer_and_zero_pose_control(live_server: LiveServer) -> None:
 
 
 def test_a_slip_in_an_uploaded_walk_reaches_the_viewer_as_zero_pending(live_server: LiveServer) -> None:
-    """The thigh sensor slips at 25 s: every frame from the re-initialisation until the zero is
+    """The shank sensor slips at 25 s: every frame from the re-initialisation until the zero is
     re-anchored on the new axis says so, and none before. (An upload's pipeline seed is random: over
-    seeds 0-19 the zero came back at 30.4-35.0 s; the re-anchoring waits at most 15 s of converged axis.)"""
+    seeds 0-19 the zero came back at 30.4-35.1 s, session 18; the re-anchoring waits at most 15 s of
+    converged axis.)"""
     sim = simulate(SimParams(exercise="walking", duration_s=50.0, slip_at_s=25.0), np.random.default_rng(1))
     buf = io.StringIO()
     write_csv(sim.recording, buf)
