@@ -35,6 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pipeline.joint_center import N_JCOL, joint_row, score_joint_branches
+from pipeline.timebase import MAX_GAP_S
 
 FloatArray = NDArray[np.float64]
 
@@ -198,7 +199,10 @@ class AngleParams:
     auto_zero_pose: bool = True
     auto_zero_pose_within_s: float = 5.0
     flexion_lock_deg: float = 30.0
-    max_dt_s: float = 0.05
+    # the longest step the heading and angle stages take (s): every interval up to a gap, so that one
+    # that lost samples is integrated whole, as the orientation filters integrate it (capped at
+    # 0.05 s, 3 lost samples of fast motion on the real hinge read 32° low for 0.2 s; BENCHMARKS.md)
+    max_dt_s: float = MAX_GAP_S
     # planar motion about a horizontal axis without a magnetometer (seated extensions) leaves the
     # heading branch undecided by the gyros; the wrong branch reads ~180° − α for a thigh held
     # horizontal. An angle beyond this for implausible_hold_s, with the branch undecided, switches it.

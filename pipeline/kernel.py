@@ -91,10 +91,14 @@ def run_block(
     mr: FloatArray,
     kcfg: FloatArray, kst: FloatArray, zq: FloatArray, ev: FloatArray, rcfg: FloatArray, rst: FloatArray,
     t: FloatArray, g1: FloatArray, a1: FloatArray, g2: FloatArray, a2: FloatArray,
+    gi1: FloatArray, gi2: FloatArray,
     q1: FloatArray, q2: FloatArray, mag: FloatArray, rng: np.random.Generator, out: FloatArray,
 ) -> None:  # fmt: skip
     """Process samples t (n,) s; g, a (n, 3) rad/s, m/s² in sensor frames; q (n, 4) q_earth_sensor;
-    mag (n,) 1.0 where both sensors delivered a magnetometer sample.
+    mag (n,) 1.0 where both sensors delivered a magnetometer sample. gi (n, 3) rad/s are the rates
+    the orientation filters integrated over each row's interval: g, except over an interval that
+    lost samples (``pipeline.timebase.bridge_lost_samples``); the angle stage's gyro fusion
+    integrates them.
 
     Writes out (n, N_OUT), see the O_* columns.
     """
@@ -175,8 +179,8 @@ def run_block(
             r2,
             est[0],
             est[1],
-            g1[k],
-            g2[k],
+            gi1[k],
+            gi2[k],
             dt,
             converged,
             max(asc[S_SPREAD1], asc[S_SPREAD2]),

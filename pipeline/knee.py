@@ -67,7 +67,14 @@ from pipeline.orientation import (
 )
 from pipeline.recording import Recording, Sample
 from pipeline.rom import RomParams, new_rom_state
-from pipeline.timebase import ArrivalClock, bridge_lost_samples, is_bursty, lost_samples, nominal_period
+from pipeline.timebase import (
+    MAX_GAP_S,
+    ArrivalClock,
+    bridge_lost_samples,
+    is_bursty,
+    lost_samples,
+    nominal_period,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -85,13 +92,6 @@ EVENT_NAMES: dict[int, str] = {
 }
 
 DEFAULT_RATE_HZ = 100.0
-#: Up to this long, an interval that lost samples (a radio's lost packets) is integrated with its
-#: rate interpolated (``pipeline.timebase.bridge_lost_samples``); a longer one is a gap: the
-#: orientation filters restart after it (the axis and angle stages cap their own steps). Without a
-#: magnetometer a restart loses the heading: walking 6D stamped by a host, 5 % of its 4-sample
-#: packets lost, seed 1, read 8.9° restarting from 0.1 s, 3.7° from 0.3 s (rates bridged in both;
-#: BENCHMARKS.md session 13).
-MAX_GAP_S = 0.3
 #: Without a given ``rate_hz`` the pipeline measures the rate over this many first intervals (online,
 #: a serial bridge that does not say its rate) and, if it is more than RATE_TOLERANCE off the
 #: nominal one, restarts the orientation filters at the measured rate: their time constants (and
@@ -405,13 +405,15 @@ class KneePipeline:
         q1 = self._filters[0].update(bridged[0], sample.acc1, mag1, dt_o)
         q2 = self._filters[1].update(bridged[1], sample.acc2, mag2, dt_o)
         self._prev_gyr = gyr
+        b1, b2 = self._filters[0].bias, self._filters[1].bias
         out = self._run(
             np.array([t]),
             np.array([sample.t]),
-            (gyr[0] - self._filters[0].bias).reshape(1, 3),
+            (gyr[0] - b1).reshape(1, 3),
             np.asarray(sample.acc1, dtype=np.float64).reshape(1, 3),
-            (gyr[1] - self._filters[1].bias).reshape(1, 3),
+            (gyr[1] - b2).reshape(1, 3),
             np.asarray(sample.acc2, dtype=np.float64).reshape(1, 3),
+            ((bridged[0] - b1).reshape(1, 3), (bridged[1] - b2).reshape(1, 3)),
             q1.reshape(1, 4),
             q2.reshape(1, 4),
             np.array([1.0 if mag1 is not None and mag2 is not None else 0.0]),
@@ -550,9 +552,14 @@ class KneePipeline:
 
     def _run(
         self, t: FloatArray, stamps: FloatArray, g1: FloatArray, a1: FloatArray, g2: FloatArray,
-        a2: FloatArray, q1: FloatArray, q2: FloatArray, mag: FloatArray,
+        a2: FloatArray, gi: tuple[FloatArray, FloatArray], q1: FloatArray, q2: FloatArray,
+        mag: FloatArray,
     ) -> FloatArray:  # fmt: skip
-        """The compiled stages 2-4 over integration times t (N,) s; ``stamps`` (N,) s are reported."""
+        """The compiled stages 2-4 over integration times t (N,) s; ``stamps`` (N,) s are reported.
+
+        g (N, 3) rad/s are the sampled rates, gi (2 × (N, 3)) the ones the orientation filters
+        integrated (bridged over lost samples), both minus the filters' bias estimates.
+        """
         ax = self._ax
         out = np.empty((t.shape[0], N_OUT))
         run_block(
@@ -560,7 +567,8 @@ class KneePipeline:
             ax.m1, ax.m2, ax.dir1, ax.dir2, ax.buf, ax.stat, ax.rel, ax.hd, ax.mr, self._kcfg, self._kst,
             self._zq, self._ev, self._rcfg, self._rst,
             np.ascontiguousarray(t), np.ascontiguousarray(g1), np.ascontiguousarray(a1),
-            np.ascontiguousarray(g2), np.ascontiguousarray(a2), np.ascontiguousarray(q1),
+            np.ascontiguousarray(g2), np.ascontiguousarray(a2), np.ascontiguousarray(gi[0]),
+            np.ascontiguousarray(gi[1]), np.ascontiguousarray(q1),
             np.ascontiguousarray(q2), np.ascontiguousarray(mag, dtype=np.float64), self._rng, out,
         )  # fmt: skip
         if self._n == 0:
@@ -661,9 +669,9 @@ class KneePipeline:
             mag = np.zeros(n)
         # the axis and angle stages see the rates the orientation filters integrate: minus their gyro
         # bias estimates (a bias of 0.5-1°/s tilts the axis a gyro sees by about bias / rate)
-        g1 = rec.gyr1 - self._filters[0].batch_bias
-        g2 = rec.gyr2 - self._filters[1].batch_bias
-        out = self._run(t, rec.t, g1, rec.acc1, g2, rec.acc2, q1, q2, mag)
+        bias1, bias2 = self._filters[0].batch_bias, self._filters[1].batch_bias
+        g1, g2 = rec.gyr1 - bias1, rec.gyr2 - bias2
+        out = self._run(t, rec.t, g1, rec.acc1, g2, rec.acc2, (b1 - bias1, b2 - bias2), q1, q2, mag)
         self._prev_t = float(t[-1])
         self._prev_stamp = float(rec.t[-1])
         self._last_q = (q1[-1].copy(), q2[-1].copy())

@@ -54,6 +54,13 @@ BURST_HISTORY = 16
 LOST_SAMPLE_FACTOR = 1.75
 #: a rebuilt time this far behind its stamp is a gap in the data (s), not a late packet
 MAX_LAG_S = 0.1
+#: Up to this long, an interval that lost samples (a radio's lost packets) is integrated whole, with
+#: its rate interpolated (``bridge_lost_samples``), by the orientation filters and the angle stage's
+#: gyro fusion; a longer one is a gap: the orientation filters restart after it. Without a
+#: magnetometer a restart loses the heading: walking 6D stamped by a host, 5 % of its 4-sample
+#: packets lost, seed 1, read 8.9° restarting from 0.1 s, 3.7° from 0.3 s (rates bridged in both;
+#: BENCHMARKS.md session 13).
+MAX_GAP_S = 0.3
 
 
 def is_bursty(dt: Iterable[float]) -> bool:

@@ -80,6 +80,23 @@ def test_real_hinge_with_lost_packets(recording) -> None:  # type: ignore[no-unt
     assert late.any() and rmse < 2.0, rmse
 
 
+def test_an_interval_that_lost_samples_is_integrated_whole(recording) -> None:  # type: ignore[no-untyped-def]
+    """The three rows before the fastest one after 10 s lost (80 ms, 6.4 rad/s): the angle stage
+    integrates the whole interval, as the orientation filters do, so the rows after it read as with
+    every row (measured 0.8°; capped at a 50 ms step, 7.9° low)."""
+    full = process(recording, seed=0)
+    rate = np.linalg.norm(recording.gyr2 - recording.gyr1, axis=1)
+    late = np.flatnonzero(recording.t >= 10.0)
+    k = int(late[np.argmax(rate[late])])
+    keep = np.ones(len(recording), dtype=bool)
+    keep[k - 3 : k] = False
+    lost = process(recording.rows(keep), seed=0)
+    after = np.flatnonzero(keep)[k - 3 : k + 7]  # rows k..k+9 of the recording
+    assert after[0] == k
+    diff = lost.angle_deg[k - 3 : k + 7] - full.angle_deg[after]
+    assert np.abs(diff).max() < 2.0, diff
+
+
 def test_frames_and_summary(recording) -> None:  # type: ignore[no-untyped-def]
     rec = recording.slice(0, 700)
     pipe = KneePipeline(PipelineParams(rate_hz=rec.rate_hz), rng=np.random.default_rng(0))
