@@ -290,6 +290,51 @@ def run_dfjimu_mounted(params: PipelineParams, log: Callable[[str], None]) -> li
     return out
 
 
+#: shares of dfjimu's rows lost at random in run_dfjimu_lost (a radio's lost packets)
+LOST_SHARES = (0.05, 0.2)
+
+
+def run_dfjimu_lost(params: PipelineParams, log: Callable[[str], None]) -> list[str]:
+    """dfjimu with a share of its rows lost at random, the kept rows' times as recorded.
+
+    A radio link loses samples; the recording then has irregular intervals of 2-4 periods or more
+    (at 20 %, 4 % of the intervals are 3 periods long or longer). Scored on the kept rows only: the
+    lost ones have no estimate of their own.
+    """
+    base = shared_data() / "dfjimu_hinge"
+    out = ["## dfjimu_hinge with lost rows (seed 0)", ""]
+    if not (base / "data_1D_01.csv").exists():
+        out += [f"*Skipped: shared data set not found at `{base}` (set KNEE_SHARED_DATA).*", ""]
+        return out
+    out += [
+        "Each row after the first lost with the given probability (`numpy.random.default_rng(10·trial)`),",
+        "as recorded (no remounting). Reference rows of lost samples are not scored; same metric as above.",
+        "",
+        "| trial | " + " | ".join(f"{s:.0%} lost: whole | t ≥ 10 s" for s in LOST_SHARES) + " |",
+        "|---|" + "---|---|" * len(LOST_SHARES),
+    ]
+    vals = []
+    for k in range(1, 6):
+        rec = read_csv(base / f"data_1D_0{k}.csv")
+        gt = np.loadtxt(base / f"data_1D_0{k}.gt.csv", delimiter=",", skiprows=1)
+        row = []
+        for share in LOST_SHARES:
+            keep = np.random.default_rng(10 * k).random(len(rec)) >= share
+            keep[0] = True
+            result = process(rec.rows(keep), params, seed=0)
+            kept = np.isin(np.round(gt[:, 0], 6), np.round(result.t, 6))
+            ref = np.where(kept, gt[:, 1], np.nan)
+            whole = compare_angles(result.t, result.angle_deg, gt[:, 0], ref).rmse_deg
+            late = compare_angles(result.t, result.angle_deg, gt[:, 0], ref, t_min=SETTLE_S).rmse_deg
+            row += [whole, late]
+            log(f"dfjimu {share:.0%} lost {k}: whole {whole:.2f}°, t≥10 s {late:.2f}°")
+        vals.append(row)
+        out.append(f"| data_1D_0{k} | " + " | ".join(fmt(v) for v in row) + " |")
+    med = np.median(np.asarray(vals), axis=0)
+    out += ["| **median** | " + " | ".join(fmt(float(v)) for v in med) + " |", ""]
+    return out
+
+
 # ------------------------------------------------------------------------------------------ simulator
 
 
@@ -592,6 +637,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.only in (None, "dfjimu"):
         lines += run_dfjimu(params, seeds[:1] if args.quick else seeds, log)
         lines += run_dfjimu_mounted(params, log)
+        lines += run_dfjimu_lost(params, log)
     if args.only in (None, "sim"):
         lines += run_sim(params, seeds, args.quick, log)
     lines.append(f"Benchmark wall time: {time.perf_counter() - started:.0f} s.")
