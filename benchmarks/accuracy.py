@@ -110,6 +110,40 @@ class TrialRow:
     seconds: float
 
 
+#: sub-sample shifts of the reference searched by ``subsample_timing`` (s)
+SHIFTS_S = np.arange(-0.03, 0.0301, 0.0025)
+
+
+def subsample_timing(
+    t_est: np.ndarray, est: np.ndarray, t_ref: np.ndarray, ref: np.ndarray, sign: int
+) -> tuple[float, float]:
+    """(RMSE after offset, shift in s) at the best sub-sample shift of the reference, t ≥ SETTLE_S.
+
+    t_est, est: (N,) s and deg (the pipeline's rows); t_ref, ref: (M,) s and deg, NaN where dropped.
+
+    The scorer's lag search moves the estimate by whole samples only; a lag of a fraction of a sample
+    (sensor timing against the optics, the integration rule) stays in its RMSE. Here the reference is
+    interpolated at t − shift (shift > 0: the estimate lags the reference), one offset per shift.
+    The mean offset is not circular: fine for errors of a few degrees.
+    """
+    ok = np.isfinite(ref)
+    rows = (
+        np.isfinite(est)
+        & (t_est >= SETTLE_S)
+        & (t_est >= t_ref[ok][0] + 0.05)
+        & (t_est <= t_ref[ok][-1] - 0.05)
+    )
+    e = sign * est[rows]
+    best = (math.inf, math.nan)
+    for shift in SHIFTS_S:
+        # the reference (which does not wrap) interpolated, at the estimate's own rows
+        d = np.interp(t_est[rows] - shift, t_ref[ok], ref[ok]) - e
+        d = (d + 180.0) % 360.0 - 180.0
+        d = (d - np.mean(d) + 180.0) % 360.0 - 180.0
+        best = min(best, (float(np.sqrt(np.mean(d**2))), float(shift)))
+    return best
+
+
 def run_dfjimu(params: PipelineParams, seeds: Sequence[int], log: Callable[[str], None]) -> list[str]:
     base = shared_data() / "dfjimu_hinge"
     out = ["## dfjimu_hinge: real 1-DoF hinge, optical reference, 6D (no magnetometer)", ""]
@@ -117,6 +151,7 @@ def run_dfjimu(params: PipelineParams, seeds: Sequence[int], log: Callable[[str]
         out += [f"*Skipped: shared data set not found at `{base}` (set KNEE_SHARED_DATA).*", ""]
         return out
     rows: list[TrialRow] = []
+    timing: list[tuple[int, float, float, float]] = []  # trial, t ≥ 10 s RMSE, at the best shift, shift
     for k in range(1, 6):
         rec = read_csv(base / f"data_1D_0{k}.csv")
         ref = load_reference(base / f"data_1D_0{k}.gt_quat.csv")
@@ -149,6 +184,11 @@ def run_dfjimu(params: PipelineParams, seeds: Sequence[int], log: Callable[[str]
                 seconds=secs,
             )
             rows.append(row)
+            if seed == seeds[0]:
+                shifted = subsample_timing(
+                    result.t, result.angle_deg, rep.truth.t, rep.truth.angle_deg, rep.settled.sign
+                )
+                timing.append((k, row.settled, *shifted))
             log(
                 f"dfjimu trial {k} seed {seed}: whole {row.whole:.2f}°, "
                 f"first 10 s {row.first:.2f}°, t≥10 s {row.settled:.2f}° ({secs:.1f} s)"
@@ -223,6 +263,18 @@ def run_dfjimu(params: PipelineParams, seeds: Sequence[int], log: Callable[[str]
             + ", ".join(f"seed {s}: {m:.2f}°" for s, m in zip(seeds, medians, strict=True)),
             "",
         ]
+    out += [
+        f"Timing (seed {seeds[0]}): `t ≥ 10 s` RMSE with the reference shifted by the best sub-sample lag",
+        "(±30 ms in 2.5 ms steps, linear interpolation; > 0: the estimate lags the reference). The lag",
+        "search above moves by whole samples (20 ms) only; what a fraction of a sample costs stays in",
+        "its RMSE. Diagnostic only: the sub-sample timing of an IMU against an optical system is the",
+        "rig's, not the pipeline's to tune.",
+        "",
+        "| trial | t ≥ 10 s | at the best sub-sample lag | lag |",
+        "|---|---|---|---|",
+        *[f"| data_1D_0{k} | {fmt(a)} | {fmt(b)} | {1000 * c:+.1f} ms |" for k, a, b, c in timing],
+        "",
+    ]
     out.append(f"Pipeline time for all dfjimu runs: {sum(r.seconds for r in rows):.1f} s.")
     out.append("")
     return out
