@@ -156,7 +156,7 @@ class StillSecondOffsets:
         return t - self._t0 >= self.window_s and self._settle(t)
 
     def _still(self, g1: FloatArray, g2: FloatArray, a1: FloatArray, a2: FloatArray) -> NDArray[np.bool_]:
-        # the angle stage's test (pipeline.angle.is_still, compiled, one row) written out twice here,
+        # the angle stage's test (pipeline.zero_pose.is_still, compiled, one row) written out twice here,
         # per row and per block, with the same operations: both forms must decide on the same row
         lim2 = self.gyro_lim * self.gyro_lim
         n1 = np.sqrt(a1[:, 0] * a1[:, 0] + a1[:, 1] * a1[:, 1] + a1[:, 2] * a1[:, 2])

@@ -25,7 +25,7 @@ sensors): in squats the wrong branch can explain the knee's acceleration, but on
 of 1-2 m (the simulator's truth is 0.2 m each); bounded, its residual grows 1.8-3.2 times (squats
 without magnetometer, seeds 0-5, 8 and 13).
 
-The caller low-passes every column alike (pipeline.angle, ≈2 Hz): the equation is linear in the
+The caller low-passes every column alike (pipeline.heading, ≈2 Hz): the equation is linear in the
 columns with constant (o1, o2), so it still holds, while skin vibration and the noise of the
 differentiated rate drop out. Soft tissue at the movement's own frequencies stays and adds about the
 same residual to both branches; besides the two mean residuals the score therefore reports a t

@@ -12,7 +12,8 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
-from pipeline.angle import (
+from pipeline.angle import angle_step, note_reinitialisation, zero_pending
+from pipeline.angle_state import (
     A_ALPHA,
     A_BIAS,
     A_DELTA_FULL,
@@ -25,15 +26,6 @@ from pipeline.angle import (
     EV_ZERO_POSE,
     K_CONV_HINT,
     K_MAX_DT,
-    angle_step,
-    heading_and_branch,
-    is_still,
-    note_reinitialisation,
-    quat_to_matrix,
-    rotz_matrix,
-    track_zero_pose,
-    wrap_pi,
-    zero_pending,
 )
 from pipeline.axis.model import THESIS
 from pipeline.axis.particle_filter import (
@@ -52,8 +44,11 @@ from pipeline.axis.particle_filter import (
     relative_fit_rests_on,
     relative_fit_settled,
 )
+from pipeline.eq39 import quat_to_matrix, rotz_matrix, wrap_pi
+from pipeline.heading import heading_and_branch
 from pipeline.joint_center import N_JCOL
 from pipeline.rom import R_MAX, R_MIN, R_REPS, rom_restart, rom_step
+from pipeline.zero_pose import is_still, track_zero_pose
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]

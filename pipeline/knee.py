@@ -3,7 +3,8 @@
 Stages per sample pair (sensor 1 thigh/proximal, sensor 2 shank/distal):
 1. orientation of each sensor (``pipeline.orientation``: VQF by default, AQUA selectable);
 2. knee axis j1, j2 by particle filter on the hinge constraint (``pipeline.axis``);
-3. relative heading from the hinge, eq. 3.9 angle, zero pose, gyro fusion (``pipeline.angle``);
+3. relative heading from the hinge (``pipeline.heading``), zero pose (``pipeline.zero_pose``), eq. 3.9
+   angle and gyro fusion (``pipeline.angle``);
 4. range of motion and repetitions (``pipeline.rom``).
 
 ``process(recording)`` runs the same compiled loop over the whole recording: same numbers as calling
@@ -19,13 +20,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from pipeline.angle import (
-    A_ZERO_REQ,
-    AngleParams,
-    apply_zero_request,
-    new_angle_state,
-    note_gap,
-)
+from pipeline.angle import note_gap
+from pipeline.angle_state import A_ZERO_REQ, AngleParams, new_angle_state
 from pipeline.axis.particle_filter import (
     S_CHECKS,
     S_GN_MOVES,
@@ -75,13 +71,14 @@ from pipeline.timebase import (
     lost_samples,
     nominal_period,
 )
+from pipeline.zero_pose import apply_zero_request
 
 FloatArray = NDArray[np.float64]
 
 #: a magnetometer was found out of its gyroscope's frame on this sample: both are ignored from here
 #: on (``pipeline.mag_frame``; set outside the kernel, whose bits stop at 64)
 EV_MAGS_DROPPED = 128
-#: event bits of a Frame, by name (see pipeline.axis.particle_filter, pipeline.angle, pipeline.kernel)
+#: event bits of a Frame, by name (see pipeline.axis.particle_filter, pipeline.angle_state, pipeline.kernel)
 EVENT_NAMES: dict[int, str] = {
     1: "axis_reinitialised",
     4: "axis_converged",

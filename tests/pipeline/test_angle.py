@@ -8,6 +8,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 import pipeline.angle as angle_stage
+import pipeline.angle_state as state
+from pipeline.eq39 import rotz_matrix
+from pipeline.zero_pose import zero_pose_angle
 
 # the thigh sensor pitched and turned since the zero pose, the knee flexed 40° about sensor 1's y axis;
 # sensor 2 mounted at an arbitrary rotation M on the shank
@@ -23,10 +26,10 @@ class Stage:
     """One angle-stage state fed the same still pose sample after sample (rates zero)."""
 
     def __init__(self) -> None:
-        self.cfg = angle_stage.AngleParams().to_array()
-        self.st, self.zq, _ = angle_stage.new_angle_state()
-        self.zq[angle_stage.ZQ1] = Rotation.from_matrix(R1_ZERO).as_quat(scalar_first=True)
-        self.zq[angle_stage.ZQ2] = Rotation.from_matrix(R2_ZERO).as_quat(scalar_first=True)
+        self.cfg = state.AngleParams().to_array()
+        self.st, self.zq, _ = state.new_angle_state()
+        self.zq[state.ZQ1] = Rotation.from_matrix(R1_ZERO).as_quat(scalar_first=True)
+        self.zq[state.ZQ2] = Rotation.from_matrix(R2_ZERO).as_quat(scalar_first=True)
         self.scratch = [np.empty((3, 3)), np.empty((6, 3)), np.empty(3)]
         self.j1 = J1.copy()
         self.m, self.j2 = M, J2  # sensor 2's mounting on the shank and its axis (a slip changes both)
@@ -36,10 +39,10 @@ class Stage:
     ) -> float:
         """One 10 ms sample with the hinge heading δ now at ``delta_deg`` and the knee at ``flex_deg``
         (the thigh as in R1); returns the output, deg."""
-        prev = self.st[angle_stage.A_DELTA_FULL]
-        self.st[angle_stage.A_DELTA_FULL] = math.radians(delta_deg)
+        prev = self.st[state.A_DELTA_FULL]
+        self.st[state.A_DELTA_FULL] = math.radians(delta_deg)
         rz = np.empty((3, 3))
-        angle_stage.rotz_matrix(self.st[angle_stage.A_DELTA_FULL], rz)
+        rotz_matrix(self.st[state.A_DELTA_FULL], rz)
         r2c, work, j2s = self.scratch
         zero = np.zeros(3)
         r2 = R1 @ Rotation.from_euler("y", flex_deg, degrees=True).as_matrix() @ self.m
@@ -47,7 +50,7 @@ class Stage:
             self.cfg, self.st, self.zq, R1, r2, self.j1, self.j2, zero, zero, 0.01, converged,
             math.radians(spread_deg), r2c, rz, work, j2s, prev,
         )  # fmt: skip
-        return math.degrees(self.st[angle_stage.A_ALPHA])
+        return math.degrees(self.st[state.A_ALPHA])
 
 
 def test_the_pose_reads_its_flexion_with_the_right_heading() -> None:
@@ -82,12 +85,12 @@ def test_an_unknown_axis_keeps_the_fusion_low_pass() -> None:
 def _zero_angle(zq2_heading_deg: float, delta_deg: float, own: bool) -> float:
     """Eq. 3.9 at the zero pose (deg) with sensor 2's zero orientation turned about the vertical."""
     zq = np.zeros((6, 4))
-    zq[angle_stage.ZQ1] = Rotation.from_matrix(R1_ZERO).as_quat(scalar_first=True)
+    zq[state.ZQ1] = Rotation.from_matrix(R1_ZERO).as_quat(scalar_first=True)
     turned = Rotation.from_euler("z", zq2_heading_deg, degrees=True).as_matrix() @ R2_ZERO
-    zq[angle_stage.ZQ2] = Rotation.from_matrix(turned).as_quat(scalar_first=True)
+    zq[state.ZQ2] = Rotation.from_matrix(turned).as_quat(scalar_first=True)
     rz = np.empty((3, 3))
-    angle_stage.rotz_matrix(math.radians(delta_deg), rz)
-    return math.degrees(angle_stage.zero_pose_angle(zq, rz, J1, J2, np.empty((6, 3)), own))
+    rotz_matrix(math.radians(delta_deg), rz)
+    return math.degrees(zero_pose_angle(zq, rz, J1, J2, np.empty((6, 3)), own))
 
 
 def test_the_zero_pose_keeps_its_angle_when_a_heading_moves_after_it() -> None:
@@ -107,7 +110,7 @@ def _steps(stage: Stage, n: int, delta_deg: float, spread_deg: float) -> float:
     """``n`` converged samples; the stage's clock advances as ``heading_and_branch`` would move it
     (the ring of 1 s minima before a slip runs on it). Returns the last output, deg."""
     for _ in range(n):
-        stage.st[angle_stage.A_T] += 0.01
+        stage.st[state.A_T] += 0.01
         out = stage.step(delta_deg, converged=True, spread_deg=spread_deg)
     return out
 
@@ -123,9 +126,9 @@ def _slipped_stage(low_delta_deg: float) -> tuple[Stage, float]:
     stage = Stage()
     _steps(stage, 700, 0.0, 0.5)
     angle_stage.note_reinitialisation(stage.st)
-    assert math.isclose(math.degrees(stage.st[angle_stage.A_PRE_MIN]), 40.0, abs_tol=1e-6)
+    assert math.isclose(math.degrees(stage.st[state.A_PRE_MIN]), 40.0, abs_tol=1e-6)
     _steps(stage, 1, 0.0, 0.5)  # re-converged: the window after the slip opens
-    assert stage.st[angle_stage.A_ANCHOR_PENDING] == 0.0 and stage.st[angle_stage.A_WIN_LEFT] > 0.0
+    assert stage.st[state.A_ANCHOR_PENDING] == 0.0 and stage.st[state.A_WIN_LEFT] > 0.0
     return stage, low - at_zero
 
 
@@ -139,7 +142,7 @@ def test_after_a_slip_the_zero_waits_for_a_settled_axis() -> None:
     _steps(stage, 300, -30.0, 3.0)  # 3 s unsettled: the output follows eq. 3.9 to the low reading
     _steps(stage, 200, 0.0, 3.0)  # 2 s still unsettled, the offset back where it belongs
     out = _steps(stage, 600, 0.0, 0.5)  # 6 s settled: the window's 4 s
-    assert stage.st[angle_stage.A_WIN_LEFT] <= 0.0  # re-anchored
+    assert stage.st[state.A_WIN_LEFT] <= 0.0  # re-anchored
     assert math.isclose(out, 40.0, abs_tol=0.2)
 
 
@@ -148,10 +151,10 @@ def test_after_a_slip_the_zero_comes_back_even_if_the_axis_never_settles() -> No
     re-convergence: the minimum of the last window then matches the one before the slip."""
     stage, low = _slipped_stage(-30.0)
     out = _steps(stage, int(angle_stage.WIN_MAX_WAIT_S * 100) - 100, -30.0, 3.0)
-    assert stage.st[angle_stage.A_WIN_LEFT] > 0.0  # still waiting, on the low reading
+    assert stage.st[state.A_WIN_LEFT] > 0.0  # still waiting, on the low reading
     assert out < 40.0 + 0.5 * low
-    out = _steps(stage, int((angle_stage.WIN_S + 2.0) * 100), -30.0, 3.0)
-    assert stage.st[angle_stage.A_WIN_LEFT] <= 0.0
+    out = _steps(stage, int((state.WIN_S + 2.0) * 100), -30.0, 3.0)
+    assert stage.st[state.A_WIN_LEFT] <= 0.0
     assert math.isclose(out, 40.0, abs_tol=0.2)  # the zero moved so its minimum is the old 40°
 
 
@@ -162,7 +165,7 @@ def test_after_a_slip_a_new_basis_for_eq_3_9s_c_does_not_move_the_zero() -> None
     zero, and the shift stayed in the output (9D walk seed 10: the zero 91° off for good)."""
     stage, _ = _slipped_stage(-30.0)
     out = _steps(stage, 600, 0.0, 0.5)
-    assert stage.st[angle_stage.A_WIN_LEFT] <= 0.0 and math.isclose(out, 40.0, abs_tol=0.2)
+    assert stage.st[state.A_WIN_LEFT] <= 0.0 and math.isclose(out, 40.0, abs_tol=0.2)
     for wobble in (1e-4, -1e-4, 0.0, 1e-4):
         stage.j1 = np.array([wobble, 1.0, 0.0]) / math.hypot(wobble, 1.0)
         assert math.isclose(_steps(stage, 50, 0.0, 0.5), 40.0, abs_tol=0.2), wobble
@@ -176,9 +179,9 @@ def test_after_a_slip_the_zero_waits_for_a_settled_heading() -> None:
     assert low < -2.0
     for k in range(800):
         _steps(stage, 1, -10.0 + 10.0 * k / 800, 0.5)
-    assert stage.st[angle_stage.A_WIN_LEFT] > 0.0  # not re-anchored while δ moved
+    assert stage.st[state.A_WIN_LEFT] > 0.0  # not re-anchored while δ moved
     out = _steps(stage, 600, 0.0, 0.5)
-    assert stage.st[angle_stage.A_WIN_LEFT] <= 0.0
+    assert stage.st[state.A_WIN_LEFT] <= 0.0
     # the last window started with δ within WIN_DELTA_TOL of its end: so much of the offset remains
     assert abs(out - 40.0) < 0.2 * abs(low), (out, low)
 
@@ -198,13 +201,13 @@ def test_after_a_slip_f_follows_the_kept_axis_back_onto_its_line() -> None:
     tilt = Rotation.from_euler("x", 36.0, degrees=True).as_matrix()
     stage.j1 = -(tilt @ J1)  # reversed and 36° off: |cos| = 0.81 < SAME_AXIS_COS
     _steps(stage, 1, 0.0, 0.5)  # re-converged: anchored, f kept
-    f_anchored = stage.st[angle_stage.A_FLEX]
+    f_anchored = stage.st[state.A_FLEX]
     stage.j1 = -J1.copy()  # the cloud on the axis, j1 reversed
     _steps(stage, 600, 0.0, 0.5)  # the window's 4 s and more, at 40°
-    assert stage.st[angle_stage.A_FLEX] == -f_anchored
-    assert stage.st[angle_stage.A_WIN_LEFT] <= 0.0
+    assert stage.st[state.A_FLEX] == -f_anchored
+    assert stage.st[state.A_WIN_LEFT] <= 0.0
     for k in range(1, 201):  # flex to 60° over 1 s, then hold (the gyro rates are zero here: the
         # output follows eq. 3.9 through the fusion's 0.3 s low-pass)
-        stage.st[angle_stage.A_T] += 0.01
+        stage.st[state.A_T] += 0.01
         out = stage.step(0.0, converged=True, spread_deg=0.5, flex_deg=40.0 + 0.2 * min(k, 100))
     assert math.isclose(out, 60.0, abs_tol=1.0), out

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from pipeline import quaternion as quat
-from pipeline.angle import AngleParams
+from pipeline.angle_state import AngleParams
 from pipeline.joint_center import N_JCOL, bounded_solve, joint_row, score_joint_branches
 from pipeline.simulate import SimParams, simulate
 
@@ -15,7 +15,7 @@ LEVER = AngleParams().joint_max_lever_m
 
 
 def _lowpass(x: np.ndarray, t: np.ndarray, tau: float) -> np.ndarray:
-    """Two first-order stages along axis 0, as pipeline.angle filters the joint rows online."""
+    """Two first-order stages along axis 0, as pipeline.heading filters the joint rows online."""
     out = np.empty_like(x)
     s1 = x[0].copy()
     s2 = x[0].copy()
