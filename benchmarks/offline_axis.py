@@ -27,7 +27,7 @@ from scipy.optimize import least_squares
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from pipeline import process
 from pipeline import quaternion as quat
-from pipeline.axis.particle_filter import AxisParams
+from pipeline.axis.filter_state import AxisParams
 from pipeline.axis.relative import accumulate_relative, fit_relative, new_relative
 from pipeline.simulate import SimParams, simulate
 

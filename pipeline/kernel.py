@@ -27,8 +27,7 @@ from pipeline.angle_state import (
     K_CONV_HINT,
     K_MAX_DT,
 )
-from pipeline.axis.model import THESIS
-from pipeline.axis.particle_filter import (
+from pipeline.axis.filter_state import (
     C_MH_OBS_MIN,
     C_MODEL,
     C_ORI_BRANCH,
@@ -40,10 +39,9 @@ from pipeline.axis.particle_filter import (
     S_ORI_PSI,
     S_SPREAD1,
     S_SPREAD2,
-    axis_step,
-    relative_fit_rests_on,
-    relative_fit_settled,
 )
+from pipeline.axis.model import THESIS
+from pipeline.axis.particle_filter import axis_step, relative_fit_rests_on, relative_fit_settled
 from pipeline.eq39 import quat_to_matrix, rotz_matrix, wrap_pi
 from pipeline.heading import heading_and_branch
 from pipeline.joint_center import N_JCOL

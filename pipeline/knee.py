@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 
 from pipeline.angle import note_gap
 from pipeline.angle_state import A_ZERO_REQ, AngleParams, new_angle_state
-from pipeline.axis.particle_filter import (
+from pipeline.axis.filter_state import (
     S_CHECKS,
     S_GN_MOVES,
     S_MH_ACCEPTED,
@@ -32,8 +32,8 @@ from pipeline.axis.particle_filter import (
     S_RESAMPLES,
     AxisParams,
     AxisState,
-    initialise,
 )
+from pipeline.axis.particle_filter import initialise
 from pipeline.gyro_offset import WIDE_LIMIT_DEG_S, StillSecondOffsets
 from pipeline.kernel import (
     N_OUT,
