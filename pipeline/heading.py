@@ -286,8 +286,14 @@ def heading_and_branch(
                 # ... unless the gyros decisively keep the current branch on a trusted axis: then the
                 # fit is what is wrong (9D walk seed 15: after a slip it settled 207° off the true
                 # heading of 0.4°, flip ratio 16-18, against a gyro window 1500 times in favour of
-                # the current branch; it switched, and the walk read 52° off from then on)
-                kept = trusted and branch_decisive(cfg, st, cur, False)
+                # the current branch; it switched, and the walk read 52° off from then on), or the
+                # accelerometers do (6D walk with soft tissue, seed 4, 10 s from the first step: the
+                # fit moved to the other branch's heading at 4.7 s, flip ratio 20, against a
+                # joint-centre window 3.6 times in favour of the current branch, t = -8; it
+                # switched and read 25° off)
+                kept = (trusted and branch_decisive(cfg, st, cur, False)) or (
+                    axis_ok and _joint_decisive(cfg, st, cur)
+                )
                 if abs(wrap_pi(st[A_DELTA] + cur * math.pi - psi_fit)) > 0.5 * math.pi and not kept:
                     st[A_BRANCH] = float(other)
                     restart_flexion_sign(st)

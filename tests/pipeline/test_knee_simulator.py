@@ -306,6 +306,23 @@ def test_short_walks_without_magnetometers_take_the_heading_branch_within_the_fi
     assert np.mean(rmse) < 1.1, rmse
 
 
+@pytest.mark.parametrize(
+    ("seed", "kw"),
+    [(4, dict(soft_tissue=True, off_axis_deg=3.0)), (15, dict())],
+)
+def test_a_walk_recorded_from_the_first_step_keeps_the_branch_the_accelerometers_hold(
+    seed: int, kw: dict[str, object]
+) -> None:
+    """10 s of walking from the first step, 6D: the relative-orientation fit settled on the other
+    branch's heading and overruled decisive accelerometers (seed 4: flip ratio 20 against a
+    joint-centre window 3.6 times in favour of the current branch, t = -8); the walks read 24.7°
+    (seed 4, soft tissue) and 16.6° (seed 15) whole RMSE on 341b1e6. Kept: 2.6° and 1.2°."""
+    truth, result = _run(
+        seed, exercise="walking", duration_s=10.0, stand_still_s=0.0, magnetometer=False, **kw
+    )
+    assert _rmse(result.angle_deg - truth.angle_deg, remove_offset=True) < 4.0
+
+
 def test_the_first_squat_takes_the_branch_the_accelerometers_see_on_a_rough_axis() -> None:
     """12 s of squats, 6D: from 0.3 s of motion the joint-centre fit was decisive for the right
     branch, but the cloud was not yet within 15° (3 convergence spreads) and the first squat read on
