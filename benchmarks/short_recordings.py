@@ -6,7 +6,12 @@
    extensions, free leg motion; 9D and 6D; soft tissue + 4° off-axis or ideal), seeds 0..N-1 (the same
    seed for the recording and the pipeline). Whole-recording angle RMSE after removing the mean
    offset, deg: mean over seeds, then every seed.
-2. The real hinge (dfjimu, 6D), first 10 s of each trial, as a 10 s recording would score: 5 trials ×
+2. Simulator, 10 s recorded from the first step (no standing still, so the zero is the first
+   pose): walking, squats and free motion, 6D with soft tissue + 3° off-axis, 9D with it, and 6D
+   ideal; seeds 0..N-1. Same metric. (Not the seated extensions: from the first sample their
+   protocol stands, sits down and rests seated, and the automatic zero takes that first still
+   period, by design: the zero button exists.)
+3. The real hinge (dfjimu, 6D), first 10 s of each trial, as a 10 s recording would score: 5 trials ×
    N seeds as recorded, and 5 trials × M random sensor mountings × 2 seeds
    (``benchmarks.accuracy.remount``). Same metric as ``benchmarks/accuracy.py`` (best sign, lag and
    offset). Skipped when ../shared/data is absent (or set KNEE_SHARED_DATA).
@@ -57,6 +62,32 @@ def simulator(seeds: int) -> float:
     return float(np.mean(means))
 
 
+FIRST_STEP_SOFT = dict(soft_tissue=True, off_axis_deg=3.0)
+FIRST_STEP: list[tuple[str, dict[str, Any]]] = [
+    (f"{name} {setup}", dict(exercise=ex, stand_still_s=0.0, duration_s=10.0, **kw))
+    for ex, name in (("walking", "walking"), ("squats", "squats"), ("free", "free"))
+    for setup, kw in (
+        ("6D soft tissue", dict(magnetometer=False, **FIRST_STEP_SOFT)),
+        ("9D soft tissue", FIRST_STEP_SOFT),
+        ("6D", dict(magnetometer=False)),
+    )
+]  # fmt: skip
+
+
+def from_the_first_step(seeds: int) -> None:
+    for name, kw in FIRST_STEP:
+        rmse = []
+        for seed in range(seeds):
+            sim = simulate(SimParams(**kw), np.random.default_rng(seed))
+            r = process(sim.recording, seed=seed)
+            e = r.angle_deg - sim.truth.angle_deg
+            rmse.append(float(np.sqrt(np.mean((e - e.mean()) ** 2))))
+        print(
+            f"from the first step, {name:24s} {np.mean(rmse):6.2f}  [{' '.join(f'{x:.1f}' for x in rmse)}]",
+            flush=True,
+        )
+
+
 def _first10(rec: Any, ref: Any, seed: int) -> float:
     r = process(rec, seed=seed)
     rep = validate(rec, ref, r, name="x", t_settle_s=10.0)
@@ -93,6 +124,7 @@ def main() -> None:
     parser.add_argument("--mountings", type=int, default=4)
     args = parser.parse_args()
     simulator(args.seeds)
+    from_the_first_step(args.seeds)
     hinge(args.seeds, args.mountings)
 
 
