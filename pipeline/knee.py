@@ -91,8 +91,10 @@ EVENT_NAMES: dict[int, str] = {
 DEFAULT_RATE_HZ = 100.0
 #: Without a given ``rate_hz`` the pipeline measures the rate over this many first intervals (online,
 #: a serial bridge that does not say its rate) and, if it is more than RATE_TOLERANCE off the
-#: nominal one, restarts the orientation filters at the measured rate: their time constants (and
-#: VQF's bias estimation) count in samples.
+#: nominal one, gives the orientation filters the measured rate: VQF's time constants (and its bias
+#: estimation) count in samples. They keep their orientations (``OrientationFilter.set_rate``):
+#: restarting them lost both headings mid-motion, and the real hinge streamed at 50 Hz read 3.8°
+#: over its first 10 s instead of 2.3° (batch: 2.3°; BENCHMARKS.md session 19).
 RATE_LEARN_N = 64
 RATE_TOLERANCE = 0.05
 
@@ -110,7 +112,7 @@ class PipelineParams:
         orientation_params: the filter's own tuning (AquaParams or VqfParams), None for its defaults.
         rate_hz: nominal sample rate (Hz) for the orientation filters; None: the recording's median
             rate in ``process``, and online 100 Hz until the first RATE_LEARN_N intervals have
-            been measured (the filters restart once at the measured rate if it differs).
+            been measured (the filters take the measured rate then, if it differs).
         timestamps: "sample" (the stamps are the sample times: integrated as they are), "arrival"
             (host arrival stamps of bursts of samples: sample times rebuilt at the rate,
             ``pipeline.timebase``) or "auto" (default: "arrival" where the stamps look like bursts,
@@ -490,7 +492,7 @@ class KneePipeline:
         ]
 
     def _learn_rate(self, dt: Iterable[float]) -> None:
-        """Collect intervals (s) until RATE_LEARN_N; then set the rate, restarting the filters if off."""
+        """Collect intervals (s) until RATE_LEARN_N; then set the rate, the filters' too if it is off."""
         steps = self._rate_steps
         assert steps is not None
         steps.extend(float(d) for d in dt if d <= MAX_GAP_S)
@@ -505,9 +507,8 @@ class KneePipeline:
             self._clock = ArrivalClock(period)
         if abs(rate / self.rate_hz - 1.0) > RATE_TOLERANCE:
             self.rate_hz = rate
-            self._filters = self._make_filters()
-            self._widen_gyro_bias()  # (if the offsets were measured already)
-            note_gap(self._kst)
+            for f in self._filters:
+                f.set_rate(rate)
 
     def _widen_gyro_bias(self) -> None:
         """Let the filter of each sensor whose first-still-second offset is beyond the filters' own
@@ -612,8 +613,8 @@ class KneePipeline:
             row = int(bad[0])
             raise ValueError(f"time must increase strictly: row {row} has t={rec.t[row]!r}")
         if self._rate_steps is not None:
-            # as online: the intervals after the first sample count, and the filters restart at the
-            # sample where the rate becomes known
+            # as online: the intervals after the first sample count, and the filters take the new
+            # rate at the sample where it becomes known
             skip = 1 if self._prev_stamp is None else 0
             valid = np.flatnonzero(raw[skip:] <= MAX_GAP_S) + skip
             need = RATE_LEARN_N - len(self._rate_steps)

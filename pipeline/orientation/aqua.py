@@ -224,6 +224,12 @@ class AquaFilter:
         self._c[kern.C_BIAS_MAX] = math.radians(limit_deg_s)
         self._s[kern.S_BIAS : kern.S_BIAS + 3] = bias
 
+    def set_rate(self, rate_hz: float) -> None:
+        """The nominal rate is rate_hz; AQUA's gains follow each sample's dt already: state kept."""
+        if not (rate_hz > 0.0 and math.isfinite(rate_hz)):
+            raise AquaParamsError(f"rate_hz must be positive and finite, got {rate_hz!r}")
+        self.rate_hz = float(rate_hz)
+
     @property
     def quat(self) -> FloatArray:
         """(4,) current q_earth_sensor wxyz (a copy)."""

@@ -56,6 +56,11 @@ class OrientationFilter(Protocol):
         """Forget all state; the next sample initialises the filter again."""
         ...
 
+    def set_rate(self, rate_hz: float) -> None:
+        """The nominal sample rate (Hz) turned out to be rate_hz: use it from the next sample on,
+        keeping the orientation and the bias estimate."""
+        ...
+
     def widen_bias(self, bias: FloatArray, limit_deg_s: float) -> None:
         """The gyroscope's offset is beyond the filter's own bias limit (``pipeline.gyro_offset``):
         from the next sample on, estimate the bias within ±limit_deg_s per axis, starting from

@@ -88,7 +88,8 @@ class VqfFilter:
             raise VqfParamsError(f"rate_hz must be positive and finite, got {rate_hz!r}")
         self.params = params if params is not None else VqfParams()
         self.rate_hz = float(rate_hz)
-        self._vqf: Any = self._make_vqf({})
+        self._extra: dict[str, float] = {}  # VQF parameters beyond ``params`` (a widened bias clip)
+        self._vqf: Any = self._make_vqf(self._extra)
         self._buf = np.zeros((3, 3))  # rows: gyr, acc, mag of the online sample
         self._batch_bias = np.zeros((0, 3))
         self._initialized = False
@@ -118,9 +119,21 @@ class VqfFilter:
         low-passed rate is within it: a VQF with ``biasClip = limit_deg_s`` takes over this one's
         state, with the bias estimate ``bias`` (rad/s) and an uncertainty of WIDE_BIAS_SIGMA_DEG_S."""
         state = self._vqf.state
-        self._vqf = self._make_vqf({"biasClip": float(limit_deg_s)})
+        self._extra = {**self._extra, "biasClip": float(limit_deg_s)}
+        self._vqf = self._make_vqf(self._extra)
         self._vqf.state = state
         self._vqf.setBiasEstimate(np.array(bias, dtype=np.float64), math.radians(WIDE_BIAS_SIGMA_DEG_S))
+
+    def set_rate(self, rate_hz: float) -> None:
+        """The nominal rate is rate_hz: VQF's time constants count in samples of it. A VQF at that
+        rate takes over this one's state (orientation, bias estimate and its uncertainty, rest and
+        disturbance detection)."""
+        if not (rate_hz > 0.0 and math.isfinite(rate_hz)):
+            raise VqfParamsError(f"rate_hz must be positive and finite, got {rate_hz!r}")
+        state = self._vqf.state
+        self.rate_hz = float(rate_hz)
+        self._vqf = self._make_vqf(self._extra)
+        self._vqf.state = state
 
     @property
     def quat(self) -> FloatArray:

@@ -97,6 +97,24 @@ def test_an_interval_that_lost_samples_is_integrated_whole(recording) -> None:  
     assert np.abs(diff).max() < 2.0, diff
 
 
+def test_a_live_stream_that_does_not_say_its_rate_starts_as_well_as_the_file(recording) -> None:  # type: ignore[no-untyped-def]
+    """Online at the nominal 100 Hz, the 50 Hz rig's rate is measured after 64 intervals (1.3 s,
+    motion started at 1 s): the filters take the measured rate's time constants and keep their
+    orientations. First 10 s within 0.5° of the batch run's (2.30° against 2.28°; restarting the
+    filters there lost both headings mid-motion: 3.77°)."""
+    from pipeline.validation import compare_angles
+
+    gt = np.loadtxt(GT, delimiter=",", skiprows=1)
+    first = np.where(gt[:, 0] < 10.0, gt[:, 1], np.nan)
+    pipe = KneePipeline(PipelineParams(), rng=np.random.default_rng(0))
+    live = np.array([pipe.update(recording.sample(k)).angle_deg for k in range(len(recording))])
+    assert pipe.rate_hz == pytest.approx(50.0)
+    batch = process(recording, seed=0)
+    rmse_live = compare_angles(recording.t, live, gt[:, 0], first).rmse_deg
+    rmse_batch = compare_angles(batch.t, batch.angle_deg, gt[:, 0], first).rmse_deg
+    assert rmse_live < rmse_batch + 0.5, (rmse_live, rmse_batch)
+
+
 def test_frames_and_summary(recording) -> None:  # type: ignore[no-untyped-def]
     rec = recording.slice(0, 700)
     pipe = KneePipeline(PipelineParams(rate_hz=rec.rate_hz), rng=np.random.default_rng(0))

@@ -387,6 +387,28 @@ def test_reset_restarts(name: str) -> None:
     np.testing.assert_array_equal(f.update_batch(m.gyr, m.acc, m.mag, m.dt), first)
 
 
+@pytest.mark.parametrize("name", FILTER_NAMES)
+def test_a_new_rate_keeps_the_orientation_and_the_bias(name: str) -> None:
+    """A 50 Hz stream fed to a filter made for 100 Hz: told the rate after 2 s, the filter goes on
+    from where it stands (no restart) and tracks the motion as one made for 50 Hz does."""
+    rng = np.random.default_rng(13)
+    m = synth_motion(rng, duration=6.0, rate=50.0, noise=0.002)
+    f = make_orientation_filter(name, rate_hz=100.0)
+    ref = make_orientation_filter(name, rate_hz=50.0)
+    f.update_batch(m.gyr[:100], m.acc[:100], None, m.dt[:100])
+    q_before, bias_before = f.quat, f.bias
+    f.set_rate(50.0)
+    np.testing.assert_array_equal(f.quat, q_before)
+    np.testing.assert_array_equal(f.bias, bias_before)
+    q = f.update_batch(m.gyr[100:], m.acc[100:], None, m.dt[100:])
+    q_ref = ref.update_batch(m.gyr, m.acc, None, m.dt)[100:]
+    tilt_err = np.degrees(np.arccos(np.clip(np.sum(tilt_of(q) * tilt_of(m.q[100:]), axis=1), -1.0, 1.0)))
+    ref_err = np.degrees(np.arccos(np.clip(np.sum(tilt_of(q_ref) * tilt_of(m.q[100:]), axis=1), -1.0, 1.0)))
+    assert tilt_err.max() < 2.0 and tilt_err.mean() < ref_err.mean() + 0.5, (tilt_err.max(), ref_err.mean())
+    with pytest.raises(ValueError):
+        f.set_rate(0.0)
+
+
 def test_metrics_remove_constant_heading_offset() -> None:
     rng = np.random.default_rng(11)
     q_ref = quat.normalize(rng.normal(size=(200, 4)))
