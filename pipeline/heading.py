@@ -161,6 +161,15 @@ HEADING_FULL_WEIGHT = 0.25
 
 
 @nb.njit(cache=True)
+def _kept(cfg: FloatArray, st: FloatArray, cur: int, trusted: bool, axis_ok: bool, strict: bool) -> bool:
+    """Does the evidence keep branch ``cur`` against a prior or a fit: decisive gyros on a trusted
+    axis (``strict`` against the magnetometers' prior), or decisive accelerometers on a roughly
+    known one?"""
+    gyros = trusted and branch_decisive(cfg, st, cur, strict)
+    return bool(gyros or (axis_ok and _joint_decisive(cfg, st, cur)))
+
+
+@nb.njit(cache=True)
 def heading_and_branch(
     cfg: FloatArray, st: FloatArray, r1: FloatArray, r2: FloatArray, j1: FloatArray, j2: FloatArray,
     g1: FloatArray, g2: FloatArray, dt: float, moving: bool, converged: bool, mag_recent: bool,
@@ -291,9 +300,7 @@ def heading_and_branch(
                 # fit moved to the other branch's heading at 4.7 s, flip ratio 20, against a
                 # joint-centre window 3.6 times in favour of the current branch, t = -8; it
                 # switched and read 25° off)
-                kept = (trusted and branch_decisive(cfg, st, cur, False)) or (
-                    axis_ok and _joint_decisive(cfg, st, cur)
-                )
+                kept = _kept(cfg, st, cur, trusted, axis_ok, False)
                 if abs(wrap_pi(st[A_DELTA] + cur * math.pi - psi_fit)) > 0.5 * math.pi and not kept:
                     st[A_BRANCH] = float(other)
                     restart_flexion_sign(st)
@@ -309,9 +316,7 @@ def heading_and_branch(
                 # ... and so do the accelerometers (a seated extension with one sensor's north turned
                 # from the first sample: neither the gyros nor the relative-orientation fit can
                 # refute it there, the knee's acceleration can)
-                kept = (trusted and branch_decisive(cfg, st, cur, True)) or (
-                    axis_ok and _joint_decisive(cfg, st, cur)
-                )
+                kept = _kept(cfg, st, cur, trusted, axis_ok, True)
                 if preferred != cur and not kept:
                     st[A_BRANCH] = float(preferred)
                     restart_flexion_sign(st)

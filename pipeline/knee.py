@@ -78,7 +78,7 @@ FloatArray = NDArray[np.float64]
 #: a magnetometer was found out of its gyroscope's frame on this sample: both are ignored from here
 #: on (``pipeline.mag_frame``; set outside the kernel, whose bits stop at 64)
 EV_MAGS_DROPPED = 128
-#: event bits of a Frame, by name (see pipeline.axis.particle_filter, pipeline.angle_state, pipeline.kernel)
+#: event bits of a Frame, by name (see pipeline.axis.filter_state, pipeline.angle_state, pipeline.kernel)
 EVENT_NAMES: dict[int, str] = {
     1: "axis_reinitialised",
     4: "axis_converged",
@@ -404,15 +404,18 @@ class KneePipeline:
         q1 = self._filters[0].update(bridged[0], sample.acc1, mag1, dt_o)
         q2 = self._filters[1].update(bridged[1], sample.acc2, mag2, dt_o)
         self._prev_gyr = gyr
-        b1, b2 = self._filters[0].bias, self._filters[1].bias
+        bias = (self._filters[0].bias, self._filters[1].bias)
+        g = [(gyr[i] - bias[i]).reshape(1, 3) for i in range(2)]
+        # the rates the filters integrated: the sampled ones unless this interval lost samples
+        gi = [g[i] if bridged[i] is gyr[i] else (bridged[i] - bias[i]).reshape(1, 3) for i in range(2)]
         out = self._run(
             np.array([t]),
             np.array([sample.t]),
-            (gyr[0] - b1).reshape(1, 3),
+            g[0],
             np.asarray(sample.acc1, dtype=np.float64).reshape(1, 3),
-            (gyr[1] - b2).reshape(1, 3),
+            g[1],
             np.asarray(sample.acc2, dtype=np.float64).reshape(1, 3),
-            ((bridged[0] - b1).reshape(1, 3), (bridged[1] - b2).reshape(1, 3)),
+            (gi[0], gi[1]),
             q1.reshape(1, 4),
             q2.reshape(1, 4),
             np.array([1.0 if mag1 is not None and mag2 is not None else 0.0]),

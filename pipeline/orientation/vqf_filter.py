@@ -118,10 +118,8 @@ class VqfFilter:
         """VQF clips its bias estimate to ``biasClip`` (2°/s) and only detects rest while the
         low-passed rate is within it: a VQF with ``biasClip = limit_deg_s`` takes over this one's
         state, with the bias estimate ``bias`` (rad/s) and an uncertainty of WIDE_BIAS_SIGMA_DEG_S."""
-        state = self._vqf.state
         self._extra = {**self._extra, "biasClip": float(limit_deg_s)}
-        self._vqf = self._make_vqf(self._extra)
-        self._vqf.state = state
+        self._rebuild()
         self._vqf.setBiasEstimate(np.array(bias, dtype=np.float64), math.radians(WIDE_BIAS_SIGMA_DEG_S))
 
     def set_rate(self, rate_hz: float) -> None:
@@ -130,8 +128,12 @@ class VqfFilter:
         disturbance detection)."""
         if not (rate_hz > 0.0 and math.isfinite(rate_hz)):
             raise VqfParamsError(f"rate_hz must be positive and finite, got {rate_hz!r}")
-        state = self._vqf.state
         self.rate_hz = float(rate_hz)
+        self._rebuild()
+
+    def _rebuild(self) -> None:
+        """A VQF with today's rate and parameters takes over the current one's state."""
+        state = self._vqf.state
         self._vqf = self._make_vqf(self._extra)
         self._vqf.state = state
 
