@@ -5,7 +5,9 @@
 Seeds 0-2; RMSE over the whole recording after removing the mean offset, and for t >= 10 s with the
 automatic zero pose (no offset removed). Rows with ``drop`` lose that share of their rows at random
 (true times kept: dropped packets; with ``burst``, whole packets); ``stamp_jitter`` moves each timestamp by up to ± that share of
-the period while the samples stay regular (host-side stamps); ``live`` feeds the samples one by one
+the period while the samples stay regular (stamped by a host or microcontroller as it reads them:
+``pipeline.jitter_clock`` rebuilds the clock; ``irregular_dt`` is the other case, samples taken at
+irregular times and stamped right); ``live`` feeds the samples one by one
 to a pipeline left at the nominal 100 Hz (a serial bridge that does not say its rate); ``clock``
 adds that many seconds to every timestamp (a file stamped with the Unix time); ``burst`` stamps the
 samples as a host receiving them in packets of that many would (all of a packet within a millisecond,
@@ -95,6 +97,9 @@ cases: list[dict[str, Any]] = [
     dict(drop=0.05),
     dict(drop=0.05, magnetometer=False),
     dict(stamp_jitter=0.15, rate_hz=40.0),
+    dict(stamp_jitter=0.15, rate_hz=40.0, magnetometer=False),
+    dict(stamp_jitter=0.3),
+    dict(irregular_dt=True, rate_hz=40.0),
     dict(live=True, rate_hz=40.0),
     dict(live=True, rate_hz=40.0, magnetometer=False),
     dict(clock=1.7e9),

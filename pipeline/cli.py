@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.knee import PipelineParams, PipelineParamsError, Result, process
+from pipeline.knee import TIMESTAMP_KINDS, PipelineParams, PipelineParamsError, Result, process
 from pipeline.orientation import DEFAULT_FILTER, FILTER_NAMES
 from pipeline.recording import GyrUnit
 
@@ -179,9 +179,12 @@ def _add_pipeline_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-auto-zero", action="store_true", help="do not take the zero pose at the start")
     p.add_argument(
         "--timestamps",
-        choices=("auto", "sample", "arrival"),
+        choices=TIMESTAMP_KINDS,
         default="auto",
-        help="t is each sample's time, or a host's arrival time of packets of samples (auto: detected)",
+        help=(
+            "t is each sample's time, a host's arrival time of packets of samples, or a regular "
+            "clock's read with jitter (auto: detected)"
+        ),
     )
 
 

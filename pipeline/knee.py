@@ -35,6 +35,7 @@ from pipeline.axis.filter_state import (
 )
 from pipeline.axis.particle_filter import initialise
 from pipeline.gyro_offset import WIDE_LIMIT_DEG_S, StillSecondOffsets
+from pipeline.jitter_clock import JitterClock, stamps_scatter_about_a_clock
 from pipeline.kernel import (
     N_OUT,
     O_ANGLE,
@@ -97,6 +98,8 @@ DEFAULT_RATE_HZ = 100.0
 #: over its first 10 s instead of 2.3° (batch: 2.3°; BENCHMARKS.md session 19).
 RATE_LEARN_N = 64
 RATE_TOLERANCE = 0.05
+#: what a recording's stamps can be (PipelineParams.timestamps)
+TIMESTAMP_KINDS = ("auto", "sample", "arrival", "jittered")
 
 
 class PipelineParamsError(ValueError):
@@ -115,9 +118,11 @@ class PipelineParams:
             been measured (the filters take the measured rate then, if it differs).
         timestamps: "sample" (the stamps are the sample times: integrated as they are), "arrival"
             (host arrival stamps of bursts of samples: sample times rebuilt at the rate,
-            ``pipeline.timebase``) or "auto" (default: "arrival" where the stamps look like bursts,
-            judged on the whole recording in ``process`` and online on the first RATE_LEARN_N
-            intervals when ``rate_hz`` is not given).
+            ``pipeline.timebase``), "jittered" (stamps that scatter about a regular sample clock:
+            sample times rebuilt on it, ``pipeline.jitter_clock``) or "auto" (default: "arrival"
+            where the stamps look like bursts, judged on the whole recording in ``process`` and
+            online on the first RATE_LEARN_N intervals when ``rate_hz`` is not given; in
+            ``process`` also "jittered" where the gyroscopes say the stamps scatter about a clock).
         n_particles: particles of the axis filter.
         model: "hybrid" (default: Seel's orientation-free constraint plus the thesis's with each
             particle's own hinge heading; chosen on the real hinge mounted at random, where it
@@ -159,9 +164,9 @@ class PipelineParams:
             )
         if self.rate_hz is not None and not (self.rate_hz > 0 and math.isfinite(self.rate_hz)):
             raise PipelineParamsError(f"rate_hz must be a positive number, got {self.rate_hz!r}")
-        if self.timestamps not in ("auto", "sample", "arrival"):
+        if self.timestamps not in TIMESTAMP_KINDS:
             raise PipelineParamsError(
-                f"timestamps must be 'auto', 'sample' or 'arrival', got {self.timestamps!r}"
+                f"timestamps must be one of {', '.join(map(repr, TIMESTAMP_KINDS))}, got {self.timestamps!r}"
             )
         if self.zero_pose_window_s <= 0:
             raise PipelineParamsError(f"zero_pose_window_s must be > 0, got {self.zero_pose_window_s}")
@@ -329,10 +334,10 @@ class KneePipeline:
         self._filters = self._make_filters()
         # intervals seen while the rate is still to be measured (None: known)
         self._rate_steps: list[float] | None = [] if self.params.rate_hz is None else None
-        # arrival stamps: the clock that rebuilds sample times (None: the stamps are the times)
-        self._clock: ArrivalClock | None = None
-        if self.params.timestamps == "arrival" and self.params.rate_hz is not None:
-            self._clock = ArrivalClock(1.0 / self.params.rate_hz)
+        # arrival or jittered stamps: the clock that rebuilds sample times (None: the stamps are the times)
+        self._clock: ArrivalClock | JitterClock | None = None
+        if self.params.rate_hz is not None:
+            self._clock = _make_clock(self.params.timestamps, 1.0 / self.params.rate_hz)
         self._ax = AxisState(axis.n_particles, axis.refine_window)
         ax = self._ax
         initialise(ax.p1, ax.p2, ax.logw, ax.w, ax.est, ax.sc, ax.stat, ax.rel, ax.hd, self._rng)
@@ -504,10 +509,12 @@ class KneePipeline:
         self._rate_steps = None
         period = nominal_period(steps)
         rate = 1.0 / period
-        if self.params.timestamps == "arrival" or (self.params.timestamps == "auto" and is_bursty(steps)):
-            # from here on. The samples so far were integrated over their stamps: online, walking
-            # stamped in packets of 4 read 0.7-1.7° (t ≥ 10 s), in batch (``process``) 0.2-0.4°
-            self._clock = ArrivalClock(period)
+        kind = self.params.timestamps
+        if kind == "auto" and is_bursty(steps):
+            kind = "arrival"
+        # from here on. The samples so far were integrated over their stamps: online, walking
+        # stamped in packets of 4 read 0.7-1.7° (t ≥ 10 s), in batch (``process``) 0.2-0.4°
+        self._clock = _make_clock(kind, period)
         if abs(rate / self.rate_hz - 1.0) > RATE_TOLERANCE:
             self.rate_hz = rate
             for f in self._filters:
@@ -693,6 +700,15 @@ class KneePipeline:
         )
 
 
+def _make_clock(timestamps: str, period_s: float) -> ArrivalClock | JitterClock | None:
+    """The clock that rebuilds sample times for this kind of stamps (None: they are the times)."""
+    if timestamps == "arrival":
+        return ArrivalClock(period_s)
+    if timestamps == "jittered":
+        return JitterClock(period_s)
+    return None
+
+
 def pipeline_for(
     recording: Recording, params: PipelineParams | None = None, *, seed: int = 0
 ) -> KneePipeline:
@@ -702,14 +718,21 @@ def pipeline_for(
 
 def recording_params(recording: Recording, params: PipelineParams | None = None) -> PipelineParams:
     """``params`` with what the whole recording says filled in: the rate where not given, and for
-    ``timestamps="auto"`` the kind of stamps (an online pipeline decides on its first intervals)."""
+    ``timestamps="auto"`` the kind of stamps (an online pipeline tells bursts on its first
+    intervals; stamps that scatter about a clock need the gyroscopes' word, which only the whole
+    recording gives)."""
     p = params or PipelineParams()
     if len(recording) > 1:
         steps = np.diff(recording.t)
         steps = steps[steps <= MAX_GAP_S]
         bursty = steps.size > 0 and is_bursty(steps)
         if p.timestamps == "auto":
-            p = replace(p, timestamps="arrival" if bursty else "sample")
+            kind = "arrival" if bursty else "sample"
+            if kind == "sample" and steps.size > 0:
+                period = 1.0 / p.rate_hz if p.rate_hz is not None else float(np.median(steps))
+                if stamps_scatter_about_a_clock(recording.t, (recording.gyr1, recording.gyr2), period):
+                    kind = "jittered"
+            p = replace(p, timestamps=kind)
         if p.rate_hz is None:
             # the median step (as for regular stamps) unless the stamps come in bursts
             p = replace(p, rate_hz=1.0 / nominal_period(steps) if bursty else recording.rate_hz)

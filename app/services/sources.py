@@ -29,7 +29,7 @@ TimedSample = tuple[float, Sample]
 class Source(Protocol):
     kind: str
     rate_hz: float | None  # the nominal sample rate when the source knows it (simulator, recording)
-    timestamps: str  # what its stamps are: "sample", "arrival" or "auto" (PipelineParams.timestamps)
+    timestamps: str  # what its stamps are: one of PipelineParams.timestamps (pipeline.knee.TIMESTAMP_KINDS)
 
     @property
     def finished(self) -> bool: ...
@@ -117,7 +117,8 @@ class ReplaySource(IteratorSource):
 
         self._n = len(recording)
         # what ``process`` would take from the whole file: the rate, and whether the stamps are a
-        # host's arrival times of packets (then the pipeline rebuilds the sample times)
+        # host's arrival times of packets or scatter about a regular clock (then the pipeline
+        # rebuilds the sample times)
         known = recording_params(recording)
         super().__init__(
             (recording.sample(k) for k in range(self._n)),

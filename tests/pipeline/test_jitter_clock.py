@@ -1,0 +1,102 @@
+"""``pipeline.jitter_clock``: stamps that scatter about a regular sample clock, told from irregular
+sampling by the gyroscopes, and the clock rebuilt from them."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from pipeline import PipelineParams, pipeline_for, process
+from pipeline.jitter_clock import JitterClock, stamp_regression, stamps_scatter_about_a_clock
+from pipeline.knee import recording_params
+from pipeline.recording import Recording
+from pipeline.simulate import SimParams, Simulation, simulate
+
+T = 0.01
+
+
+def scattered(rec: Recording, share: float, seed: int) -> Recording:
+    """The recording with each stamp moved by up to ± ``share`` of the period (the samples stay where
+    they were taken: a host or microcontroller stamping them as it reads them)."""
+    rng = np.random.default_rng(1000 + seed)
+    period = float(np.median(np.diff(rec.t)))
+    return dataclasses.replace(rec, t=rec.t + rng.uniform(-share, share, len(rec)) * period)
+
+
+def walk(seed: int, **kw: object) -> Simulation:
+    return simulate(SimParams(exercise="walking", duration_s=30.0, **kw), np.random.default_rng(seed))  # type: ignore[arg-type]
+
+
+def test_the_clock_follows_the_sample_times_not_the_scatter() -> None:
+    rng = np.random.default_rng(0)
+    t = 5.0 + np.arange(3000) * T
+    stamps = t + rng.uniform(-0.3, 0.3, t.shape) * T
+    rebuilt = JitterClock(T * 1.004).times(stamps)  # a period 0.4 % off, as a median can be
+    assert np.all(np.diff(rebuilt) > 0)
+    late = slice(500, None)
+    # every interval within 1 % of the period (the stamps' are up to 60 % off), every time within 10 %
+    assert float(np.max(np.abs(np.diff(rebuilt[late]) - T))) < 0.01 * T
+    assert float(np.max(np.abs(rebuilt[late] - t[late]))) < 0.1 * T
+    assert float(np.std(stamps[late] - t[late])) > 0.15 * T
+
+
+def test_the_clock_steps_over_lost_samples_and_restarts_after_a_gap() -> None:
+    rng = np.random.default_rng(1)
+    t = np.arange(1000) * T
+    t[600:] += 2.0  # the stream stops for 2 s
+    keep = np.ones(t.shape, dtype=bool)
+    keep[[100, 101, 300]] = False  # lost samples
+    t = t[keep]
+    stamps = t + rng.uniform(-0.2, 0.2, t.shape) * T
+    clock = JitterClock(T)
+    rebuilt = np.concatenate([clock.times(stamps[:250]), clock.times(stamps[250:])])  # in two chunks
+    np.testing.assert_array_equal(rebuilt, JitterClock(T).times(stamps))
+    np.testing.assert_allclose(rebuilt[50:], t[50:], atol=0.12 * T)
+
+
+def test_scattered_stamps_are_told_from_irregular_sampling() -> None:
+    """The simulator's irregular sampling takes each sample at a jittered time (stamped right);
+    scattered stamps keep the samples on the regular clock."""
+    irregular = walk(0, rate_hz=40.0, irregular_dt=True).recording
+    on_clock = scattered(walk(0, rate_hz=40.0).recording, 0.15, 0)
+    period = 1.0 / 40.0
+    b_irr, se_irr, scatter_irr = stamp_regression(irregular.t, (irregular.gyr1, irregular.gyr2), period)
+    b_clk, se_clk, scatter_clk = stamp_regression(on_clock.t, (on_clock.gyr1, on_clock.gyr2), period)
+    assert scatter_irr > 0.1 and scatter_clk > 0.05  # both scatter; the stamps alone cannot tell
+    assert b_irr == pytest.approx(1.0, abs=0.1) and se_irr < 0.05
+    assert b_clk == pytest.approx(0.0, abs=0.1) and se_clk < 0.1
+    assert not stamps_scatter_about_a_clock(irregular.t, (irregular.gyr1, irregular.gyr2), period)
+    assert stamps_scatter_about_a_clock(on_clock.t, (on_clock.gyr1, on_clock.gyr2), period)
+    assert recording_params(irregular).timestamps == "sample"
+    assert recording_params(on_clock).timestamps == "jittered"
+    regular = walk(0).recording
+    assert recording_params(regular).timestamps == "sample"
+
+
+def test_scattered_stamps_give_the_angle_of_the_sample_times() -> None:
+    """Walking at 40 Hz stamped within ±15 % of the period: 1.07° integrated as stamped."""
+    sim = walk(0, rate_hz=40.0)
+    rec = scattered(sim.recording, 0.15, 0)
+
+    def rmse(r: Recording, params: PipelineParams) -> float:
+        e = process(r, params, seed=0).angle_deg - sim.truth.angle_deg
+        return float(np.sqrt(np.mean((e - e.mean()) ** 2)))
+
+    as_stamped = rmse(rec, PipelineParams(timestamps="sample"))
+    rebuilt = rmse(rec, PipelineParams())
+    true_times = rmse(sim.recording, PipelineParams())
+    assert as_stamped > 0.8
+    assert rebuilt < 0.4 and rebuilt < true_times + 0.1, (rebuilt, true_times)
+
+
+def test_online_equals_batch_on_scattered_stamps() -> None:
+    rec = scattered(
+        simulate(SimParams(exercise="squats", duration_s=8.0), np.random.default_rng(2)).recording, 0.2, 2
+    )
+    batch = process(rec, seed=3)
+    pipe = pipeline_for(rec, seed=3)
+    assert pipe.params.timestamps == "jittered"
+    online = np.array([pipe.update(rec.sample(k)).angle_deg for k in range(len(rec))])
+    np.testing.assert_array_equal(online, batch.angle_deg)
