@@ -17,7 +17,8 @@ residual against the prediction on the regular clock, D the stamps' prediction m
 Where the stamps are the sample times, r = D + e; where the clock is, r = e (e: curvature and noise,
 which do not depend on the stamps' scatter). So the regression coefficient
 β = Σ r·D / Σ D·D is about 1 for irregular sampling and about 0 for scattered stamps; simulated
-walking, squats and knee extensions give 0.75-1.02 and −0.75-0.39 (BENCHMARKS.md, session 20).
+walking, squats and knee extensions give 0.85-1.07 and −0.36-0.12 (±15 %; ±5 % at 100 Hz, too
+little to cost anything, −1.06-0.37 with standard errors up to 0.67; BENCHMARKS.md, session 20).
 
 :class:`JitterClock` is the regular clock (a first-order phase-locked loop on the stamps, causal, so
 online and batch rebuild the same times).
@@ -46,11 +47,19 @@ MAX_SLIP_S = 0.3
 MIN_SCATTER = 0.03
 #: the stamps scatter about a clock where β is below this by at least BETA_MARGIN standard errors
 #: (else they are taken as they are, as without the test: simulated knee extensions sampled within
-#: ±30 % at 125 Hz for 12 s gave β = 0.44 ± 0.12 once)
+#: ±30 % at 125 Hz for 12 s gave β = 0.44 ± 0.12 once, before slowly changing rates were left out)
 BETA_CLOCK = 0.5
 BETA_MARGIN = 2.0
 #: intervals longer than this many periods lost samples: the midpoint model does not hold there
 MAX_INTERVAL = 1.75
+#: a rate component counts where its neighbours differ by at least this (rad/s; gyroscope noise is
+#: 0.002-0.01 rad/s per sample)
+MIN_RATE_CHANGE = 0.05
+#: rate components that must count before any verdict (on a few dozen, the standard error is no
+#: guide: walking's first 0.5 s of motion gave β = 2.9 ± 1.6 on 18 of them)
+MIN_TEST_VALUES = 500
+#: online (``ClockTest``): how long the test goes on without a verdict (s)
+MAX_TEST_S = 120.0
 
 
 class JitterClock:
@@ -104,36 +113,57 @@ def _midpoint_prediction(t: FloatArray, g: FloatArray) -> FloatArray:
     return g[:-2] + (g[2:] - g[:-2]) * w[:, None]
 
 
+def _row_terms(
+    t: FloatArray, clock: FloatArray, gyrs: tuple[FloatArray, ...], period_s: float
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Each interior row's share of the regression (rows 1 … N − 2 of stamps t (N,) s, their clock
+    times (N,) s and the gyroscopes' rates (N, 3) rad/s): Σ r·D, Σ D·D, Σ r·r and the number of
+    values, (N − 2,) each; rows next to an interval that lost samples count nothing."""
+    dt = np.diff(t)
+    ok = (dt > 0.0) & (dt <= MAX_INTERVAL * period_s)
+    rows = ok[:-1] & ok[1:]  # both intervals of an interior sample's neighbours ...
+    rows[1:] &= ok[:-2]  # ... and the one before (the first sample's midpoint is extrapolated)
+    r = np.concatenate([g[1:-1] - _midpoint_prediction(clock, g) for g in gyrs], axis=1)
+    d = np.concatenate([_midpoint_prediction(t, g) - _midpoint_prediction(clock, g) for g in gyrs], axis=1)
+    # only rates that change well beyond the noise: D is computed from the noisy neighbours, and
+    # where they only differ by noise it pulls β towards 0 (a still start read as scattered stamps)
+    change = np.concatenate([np.abs(g[2:] - g[:-2]) for g in gyrs], axis=1)
+    use = rows[:, None] & (change >= MIN_RATE_CHANGE)
+    r[~use] = 0.0
+    d[~use] = 0.0
+    return (
+        np.sum(r * d, axis=1),
+        np.sum(d * d, axis=1),
+        np.sum(r * r, axis=1),
+        np.sum(use, axis=1).astype(np.float64),
+    )
+
+
+def _verdict(
+    num: FloatArray, den: FloatArray, rr: FloatArray, count: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """β and its standard error from (running) sums of the row terms; NaN where nothing tells."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        beta = np.where(den > 0.0, num / den, math.nan)
+        se = np.sqrt(np.maximum(rr - beta * num, 0.0) / np.maximum(count - 1.0, 1.0) / den)
+    return beta, np.where((den > 0.0) & (count >= 2.0), se, math.nan)
+
+
 def stamp_regression(
     t: FloatArray, gyrs: tuple[FloatArray, ...], period_s: float
 ) -> tuple[float, float, float]:
     """β, its standard error and the stamps' rms scatter about the clock (share of the period) for
     stamps t (N,) s of the gyroscope rates in ``gyrs`` ((N, 3) rad/s each), period T (s); see the
     module docstring. β and its error are NaN where no row can tell (regular stamps)."""
-    n = t.shape[0]
-    if n < 4:
+    if t.shape[0] < 4:
         return math.nan, math.nan, 0.0
     clock = JitterClock(period_s).times(t)
     scatter = float(np.sqrt(np.mean((t - clock) ** 2))) / period_s
-    dt = np.diff(t)
-    ok = (dt > 0.0) & (dt <= MAX_INTERVAL * period_s)
-    rows = ok[:-1] & ok[1:]  # both intervals of an interior sample's neighbours ...
-    rows[1:] &= ok[:-2]  # ... and the one before (the first sample's midpoint is extrapolated)
-    num = den = rr = 0.0
-    count = 0
-    for g in gyrs:
-        on_clock = _midpoint_prediction(clock, g)
-        r = (g[1:-1] - on_clock)[rows]
-        d = (_midpoint_prediction(t, g) - on_clock)[rows]
-        num += float(np.sum(r * d))
-        den += float(np.sum(d * d))
-        rr += float(np.sum(r * r))
-        count += r.size
-    if not den > 0.0 or count < 2:
+    sums = [np.array([x.sum()]) for x in _row_terms(t, clock, gyrs, period_s)]
+    beta, se = _verdict(*sums)
+    if sums[3][0] < MIN_TEST_VALUES:
         return math.nan, math.nan, scatter
-    beta = num / den
-    se = math.sqrt(max(rr - beta * num, 0.0) / (count - 1) / den)
-    return beta, se, scatter
+    return float(beta[0]), float(se[0]), scatter
 
 
 def stamps_scatter_about_a_clock(t: FloatArray, gyrs: tuple[FloatArray, ...], period_s: float) -> bool:
@@ -144,3 +174,70 @@ def stamps_scatter_about_a_clock(t: FloatArray, gyrs: tuple[FloatArray, ...], pe
         return False  # regular stamps (the common case, and the test's loop costs 1 µs a row)
     beta, se, scatter = stamp_regression(t, gyrs, period_s)
     return scatter >= MIN_SCATTER and bool(beta + BETA_MARGIN * se < BETA_CLOCK)
+
+
+class ClockTest:
+    """The test of ``stamps_scatter_about_a_clock``, online: fed rows as they come (one or many at a
+    time, the same verdict on the same row either way), it says at which row the evidence became
+    decisive. Its own JitterClock runs along, so a pipeline that takes the verdict continues on it.
+
+    A row's evidence is complete when the next row arrives (a sample is predicted from both its
+    neighbours). From MIN_TEST_VALUES rate components on, the test decides "jittered" where the running
+    regression meets the whole-file rule, and gives up (the stamps are the sample times, or cannot
+    tell) where β exceeds BETA_CLOCK by BETA_MARGIN standard errors or after MAX_TEST_S.
+
+    Args:
+        period_s: the sample period (s).
+    """
+
+    def __init__(self, period_s: float) -> None:
+        self.period_s = period_s
+        self.clock = JitterClock(period_s)
+        self.decided = False
+        self.jittered = False
+        self._hist_t = np.empty(0)  # the last (up to) 3 rows: stamps, clock times, rates
+        self._hist_c = np.empty(0)
+        self._hist_g: tuple[FloatArray, FloatArray] = (np.empty((0, 3)), np.empty((0, 3)))
+        self._sums = np.zeros(5)  # Σ r·D, Σ D·D, Σ r·r, values, Σ (t − t̂)²
+        self._rows = 0  # rows seen
+
+    def observe(self, t: FloatArray, gyr1: FloatArray, gyr2: FloatArray) -> tuple[FloatArray, int | None]:
+        """Stamps t (N,) s and raw rates (N, 3) rad/s of the next rows; returns their clock times
+        (N,) s and the index of the row at which the stamps were found to scatter about the clock
+        (None: not in these rows)."""
+        clock = self.clock.times(t)
+        if self.decided:
+            return clock, None
+        h = self._hist_t.shape[0]
+        tt = np.concatenate([self._hist_t, t])
+        cc = np.concatenate([self._hist_c, clock])
+        gs = (np.concatenate([self._hist_g[0], gyr1]), np.concatenate([self._hist_g[1], gyr2]))
+        n = t.shape[0]
+        # the new rows' running sums, row by row, in the order a one-row-at-a-time feed adds them
+        inc = np.zeros((n, 5))
+        inc[:, 4] = (t - clock) ** 2
+        if tt.shape[0] >= 3:
+            terms = np.stack(_row_terms(tt, cc, gs, self.period_s), axis=1)  # interior rows 1 … L − 2
+            # interior row j is complete with row j + 1, which is new row j + 1 − h
+            first = max(h - 1, 1)
+            for j in range(first, tt.shape[0] - 1):
+                inc[j + 1 - h, :4] = terms[j - 1]
+        run = np.cumsum(np.concatenate([self._sums[None], inc]), axis=0)[1:]
+        rows = self._rows + np.arange(1, n + 1)
+        beta, se = _verdict(run[:, 0], run[:, 1], run[:, 2], run[:, 3])
+        scatter = np.sqrt(run[:, 4] / rows) / self.period_s
+        enough = run[:, 3] >= MIN_TEST_VALUES
+        hit = enough & (scatter >= MIN_SCATTER) & (beta + BETA_MARGIN * se < BETA_CLOCK)
+        stop = enough & ((beta - BETA_MARGIN * se > BETA_CLOCK) | (rows * self.period_s >= MAX_TEST_S))
+        self._sums = run[-1].copy()
+        self._rows += n
+        self._hist_t, self._hist_c = tt[-3:], cc[-3:]
+        self._hist_g = (gs[0][-3:], gs[1][-3:])
+        k_hit = int(np.argmax(hit)) if hit.any() else n
+        k_stop = int(np.argmax(stop)) if stop.any() else n
+        if k_hit < n and k_hit <= k_stop:
+            self.decided = self.jittered = True
+            return clock, k_hit
+        if k_stop < n:
+            self.decided = True
+        return clock, None

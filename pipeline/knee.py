@@ -35,7 +35,7 @@ from pipeline.axis.filter_state import (
 )
 from pipeline.axis.particle_filter import initialise
 from pipeline.gyro_offset import WIDE_LIMIT_DEG_S, StillSecondOffsets
-from pipeline.jitter_clock import JitterClock, stamps_scatter_about_a_clock
+from pipeline.jitter_clock import ClockTest, JitterClock, stamps_scatter_about_a_clock
 from pipeline.kernel import (
     N_OUT,
     O_ANGLE,
@@ -120,9 +120,10 @@ class PipelineParams:
             (host arrival stamps of bursts of samples: sample times rebuilt at the rate,
             ``pipeline.timebase``), "jittered" (stamps that scatter about a regular sample clock:
             sample times rebuilt on it, ``pipeline.jitter_clock``) or "auto" (default: "arrival"
-            where the stamps look like bursts, judged on the whole recording in ``process`` and
-            online on the first RATE_LEARN_N intervals when ``rate_hz`` is not given; in
-            ``process`` also "jittered" where the gyroscopes say the stamps scatter about a clock).
+            where the stamps look like bursts, "jittered" where the gyroscopes say they scatter
+            about a clock; judged on the whole recording in ``process``, online on the first
+            RATE_LEARN_N intervals when ``rate_hz`` is not given and then, for the scatter, as the
+            evidence comes: ``ClockTest``, from the row it decides on).
         n_particles: particles of the axis filter.
         model: "hybrid" (default: Seel's orientation-free constraint plus the thesis's with each
             particle's own hinge heading; chosen on the real hinge mounted at random, where it
@@ -336,8 +337,12 @@ class KneePipeline:
         self._rate_steps: list[float] | None = [] if self.params.rate_hz is None else None
         # arrival or jittered stamps: the clock that rebuilds sample times (None: the stamps are the times)
         self._clock: ArrivalClock | JitterClock | None = None
+        # "auto" stamps that are no bursts: the test that may still find them scattered about a clock
+        self._clock_test: ClockTest | None = None
         if self.params.rate_hz is not None:
             self._clock = _make_clock(self.params.timestamps, 1.0 / self.params.rate_hz)
+            if self.params.timestamps == "auto":
+                self._clock_test = ClockTest(1.0 / self.params.rate_hz)
         self._ax = AxisState(axis.n_particles, axis.refine_window)
         ax = self._ax
         initialise(ax.p1, ax.p2, ax.logw, ax.w, ax.est, ax.sc, ax.stat, ax.rel, ax.hd, self._rng)
@@ -371,7 +376,14 @@ class KneePipeline:
             raise ValueError(f"time must increase: t={sample.t!r} after {self._prev_stamp!r}")
         if self._rate_steps is not None and self._prev_stamp is not None:
             self._learn_rate((sample.t - self._prev_stamp,))
-        t = float(self._clock.times(np.array([sample.t]))[0]) if self._clock is not None else sample.t
+        if self._clock is not None:
+            t = float(self._clock.times(np.array([sample.t]))[0])
+        else:
+            t = sample.t
+            if self._clock_test is not None:
+                one = np.array([sample.t])
+                g_raw = (np.asarray(sample.gyr1, dtype=np.float64), np.asarray(sample.gyr2, dtype=np.float64))
+                self._test_stamps(one, self._clock_test.observe(one, g_raw[0][None], g_raw[1][None]))
         dt = 1.0 / self.rate_hz if self._prev_t is None else t - self._prev_t
         dt_o = min(dt, MAX_GAP_S)
         if dt > MAX_GAP_S:
@@ -515,6 +527,8 @@ class KneePipeline:
         # from here on. The samples so far were integrated over their stamps: online, walking
         # stamped in packets of 4 read 0.7-1.7° (t ≥ 10 s), in batch (``process``) 0.2-0.4°
         self._clock = _make_clock(kind, period)
+        if kind == "auto":
+            self._clock_test = ClockTest(period)
         if abs(rate / self.rate_hz - 1.0) > RATE_TOLERANCE:
             self.rate_hz = rate
             for f in self._filters:
@@ -636,8 +650,28 @@ class KneePipeline:
                 self._learn_rate(raw[skip : cut + 1])
             else:
                 self._learn_rate(raw[skip:])
-        t = self._clock.times(rec.t) if self._clock is not None else rec.t
+        if self._clock is not None:
+            t = self._clock.times(rec.t)
+        else:
+            t = rec.t
+            if self._clock_test is not None:
+                t = self._test_stamps(rec.t, self._clock_test.observe(rec.t, rec.gyr1, rec.gyr2))
         return self._process_times(rec, t)
+
+    def _test_stamps(self, stamps: FloatArray, verdict: tuple[FloatArray, int | None]) -> FloatArray:
+        """The rows' integration times given the online clock test's ``verdict`` on them (its clock
+        times and the row where it found the stamps scattered about a clock, if it did): the stamps
+        up to that row, the clock's from the next one on, which the pipeline then keeps."""
+        test = self._clock_test
+        assert test is not None
+        clock, hit = verdict
+        if hit is not None:
+            self._clock = test.clock
+            stamps = stamps.copy()
+            stamps[hit + 1 :] = clock[hit + 1 :]
+        if test.decided:
+            self._clock_test = None
+        return stamps
 
     def _process_times(self, rec: Recording, t: FloatArray) -> Result:
         """``process_block`` once the integration times t (N,) s of the rows are known."""

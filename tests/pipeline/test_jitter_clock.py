@@ -8,8 +8,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from pipeline import PipelineParams, pipeline_for, process
-from pipeline.jitter_clock import JitterClock, stamp_regression, stamps_scatter_about_a_clock
+from pipeline import KneePipeline, PipelineParams, pipeline_for, process
+from pipeline.jitter_clock import ClockTest, JitterClock, stamp_regression, stamps_scatter_about_a_clock
 from pipeline.knee import recording_params
 from pipeline.recording import Recording
 from pipeline.simulate import SimParams, Simulation, simulate
@@ -93,10 +93,58 @@ def test_scattered_stamps_give_the_angle_of_the_sample_times() -> None:
 
 def test_online_equals_batch_on_scattered_stamps() -> None:
     rec = scattered(
-        simulate(SimParams(exercise="squats", duration_s=8.0), np.random.default_rng(2)).recording, 0.2, 2
+        simulate(
+            SimParams(exercise="walking", duration_s=12.0, rate_hz=40.0), np.random.default_rng(2)
+        ).recording,
+        0.2,
+        2,
     )
     batch = process(rec, seed=3)
     pipe = pipeline_for(rec, seed=3)
     assert pipe.params.timestamps == "jittered"
     online = np.array([pipe.update(rec.sample(k)).angle_deg for k in range(len(rec))])
     np.testing.assert_array_equal(online, batch.angle_deg)
+
+
+def test_online_without_a_rate_finds_the_clock_as_the_evidence_comes() -> None:
+    """A live stream that says neither its rate nor its kind of stamps: the test runs from the
+    measured rate on and switches to the clock at the row it decides on, per sample and in blocks
+    of any size alike."""
+    sim = walk(1, rate_hz=40.0)
+    rec = scattered(sim.recording, 0.15, 1)
+    online = KneePipeline(PipelineParams(), rng=np.random.default_rng(4))
+    angles = np.array([online.update(rec.sample(k)).angle_deg for k in range(len(rec))])
+    assert isinstance(online._clock, JitterClock)
+    for block in (5, 333):
+        batch = KneePipeline(PipelineParams(), rng=np.random.default_rng(4))
+        parts = [
+            batch.process_block(rec.slice(s, min(len(rec), s + block))) for s in range(0, len(rec), block)
+        ]
+        np.testing.assert_array_equal(np.concatenate([p.angle_deg for p in parts]), angles)
+    late = sim.truth.t >= 10.0
+    e = angles[late] - sim.truth.angle_deg[late]
+    assert float(np.sqrt(np.mean((e - e.mean()) ** 2))) < 0.5
+    as_stamped = KneePipeline(PipelineParams(timestamps="sample"), rng=np.random.default_rng(4))
+    e = (
+        np.array([as_stamped.update(rec.sample(k)).angle_deg for k in range(len(rec))])[late]
+        - sim.truth.angle_deg[late]
+    )
+    assert float(np.sqrt(np.mean((e - e.mean()) ** 2))) > 0.7
+
+
+def test_online_the_test_leaves_irregular_samples_and_still_starts_alone() -> None:
+    """Sampled irregularly (stamped right), and standing still first: the test gives up without
+    a clock. (On the noise of a still start alone, β reads about 0: rates that change by less than
+    MIN_RATE_CHANGE do not count.)"""
+    rec = walk(0, irregular_dt=True).recording
+    pipe = KneePipeline(PipelineParams(), rng=np.random.default_rng(0))
+    for k in range(len(rec)):
+        pipe.update(rec.sample(k))
+    assert pipe._clock is None and pipe._clock_test is None
+    test = ClockTest(0.01)
+    still = simulate(
+        SimParams(exercise="walking", duration_s=30.0, stand_still_s=25.0), np.random.default_rng(0)
+    ).recording
+    still = scattered(still, 0.0, 0)
+    _, hit = test.observe(still.t[:2400], still.gyr1[:2400], still.gyr2[:2400])
+    assert hit is None and not test.decided
