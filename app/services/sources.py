@@ -149,7 +149,8 @@ class SerialSource:
         self.kind = "serial"
         self.rate_hz: float | None = None  # whatever the bridge sends; the pipeline integrates each dt
         # the bridge's t column: the pipeline tells sample stamps from a host's packet arrival times
-        # on the first intervals, as it measures the rate
+        # on the first intervals, as it measures the rate, and from stamps that scatter about a
+        # regular clock as the gyroscopes' evidence comes (pipeline.jitter_clock.ClockTest)
         self.timestamps = "auto"
         self.url = url
         self.baudrate = baudrate
