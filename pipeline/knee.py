@@ -752,9 +752,9 @@ def pipeline_for(
 
 def recording_params(recording: Recording, params: PipelineParams | None = None) -> PipelineParams:
     """``params`` with what the whole recording says filled in: the rate where not given, and for
-    ``timestamps="auto"`` the kind of stamps (an online pipeline tells bursts on its first
-    intervals; stamps that scatter about a clock need the gyroscopes' word, which only the whole
-    recording gives)."""
+    ``timestamps="auto"`` the kind of stamps, judged on all of it (an online pipeline tells bursts
+    on its first intervals, and stamps that scatter about a clock as the gyroscopes' evidence comes:
+    ``ClockTest``)."""
     p = params or PipelineParams()
     if len(recording) > 1:
         steps = np.diff(recording.t)
