@@ -239,7 +239,8 @@ class KneeSession(SQLModel, table=True):
     axis_spread_deg: float | None = None
     reinitialisations: int | None = None
     # the pipeline's notes on the sensors, one per line: "magnetometers: ..." (pipeline.mag_frame's
-    # decision), "gyro offsets: ..." (pipeline.gyro_offset); NULL when it had none, or before it ended
+    # decision), "gyro offsets: ..." (pipeline.gyro_offset), "timestamps: ..." (sample times rebuilt
+    # from the stamps); NULL when it had none, or before it ended
     sensor_notes: str | None = Field(default=None, sa_type=Text)
 
 

@@ -257,6 +257,9 @@ class Summary:
     magnetometer: str = ""
     # gyroscope offsets beyond the filters' own bias limit (pipeline.gyro_offset; "" if none)
     gyro_offset: str = ""
+    # sample times rebuilt from the stamps (pipeline.timebase, pipeline.jitter_clock; "" if the
+    # stamps were integrated as they are)
+    timestamps: str = ""
 
     def lines(self) -> list[str]:
         """A one-screen human summary."""
@@ -284,6 +287,7 @@ class Summary:
             ]
             + ([f"magnetometers     {self.magnetometer}"] if self.magnetometer else [])
             + ([f"gyro offsets      {self.gyro_offset}"] if self.gyro_offset else [])
+            + ([f"timestamps        {self.timestamps}"] if self.timestamps else [])
         )
 
 
@@ -500,7 +504,22 @@ class KneePipeline:
             mh_acceptance=float(sc[S_MH_ACCEPTED] / sc[S_MH_TRIED]) if sc[S_MH_TRIED] > 0 else math.nan,
             magnetometer=self._mag_check.status() if self._mag_seen and self._mag_check else "",
             gyro_offset=self._gyro_off.status() if self._gyro_off is not None else "",
+            timestamps=self._timebase_note(),
         )
+
+    def _timebase_note(self) -> str:
+        """How the sample times were rebuilt from the stamps ("" if they were not)."""
+        clock = self._clock
+        if isinstance(clock, ArrivalClock):
+            return (
+                f"a host's arrival stamps of packets: sample times rebuilt at {1.0 / clock.period_s:.4g} Hz"
+            )
+        if isinstance(clock, JitterClock):
+            return (
+                f"scattered about a {1.0 / clock.period_s:.4g} Hz sample clock (the gyroscopes say so): "
+                "sample times rebuilt on it"
+            )
+        return ""
 
     # --- internals --------------------------------------------------------------------------------
     def _make_filters(self) -> list[OrientationFilter]:

@@ -69,13 +69,14 @@ def _finite_or_none(x: Any) -> Any:
 
 
 def sensor_notes(summary: Any) -> str | None:
-    """The summary's notes on the sensors, one line each ("magnetometers: ...", "gyro offsets: ..."),
-    or None when it has none."""
-    lines = [
-        f"{label}: {text}"
-        for label, text in (("magnetometers", summary.magnetometer), ("gyro offsets", summary.gyro_offset))
-        if text
-    ]
+    """The summary's notes on the sensors, one line each ("magnetometers: ...", "gyro offsets: ...",
+    "timestamps: ..."), or None when it has none."""
+    notes = (
+        ("magnetometers", summary.magnetometer),
+        ("gyro offsets", summary.gyro_offset),
+        ("timestamps", summary.timestamps),
+    )
+    lines = [f"{label}: {text}" for label, text in notes if text]
     return "\n".join(lines) or None
 
 

@@ -84,6 +84,10 @@ def test_scattered_stamps_give_the_angle_of_the_sample_times() -> None:
         e = process(r, params, seed=0).angle_deg - sim.truth.angle_deg
         return float(np.sqrt(np.mean((e - e.mean()) ** 2)))
 
+    summary = process(rec, seed=0).summary
+    assert "scattered about a 40 Hz sample clock" in summary.timestamps
+    assert any(line.startswith("timestamps") for line in summary.lines())
+    assert process(sim.recording, seed=0).summary.timestamps == ""
     as_stamped = rmse(rec, PipelineParams(timestamps="sample"))
     rebuilt = rmse(rec, PipelineParams())
     true_times = rmse(sim.recording, PipelineParams())

@@ -116,7 +116,9 @@ def test_host_stamped_bursts_give_the_angle_of_sample_stamps() -> None:
     sim = simulate(SimParams(exercise="walking", duration_s=20.0), np.random.default_rng(2))
     bursty = dataclasses.replace(sim.recording, t=arrival_stamps(sim.recording.t, 4))
     late = sim.truth.t >= 10.0
-    rebuilt = process(bursty, seed=2).angle_deg
+    result = process(bursty, seed=2)
+    rebuilt = result.angle_deg
+    assert "arrival stamps of packets: sample times rebuilt at 100 Hz" in result.summary.timestamps
     as_stamped = process(bursty, PipelineParams(timestamps="sample"), seed=2).angle_deg
     exact = process(sim.recording, seed=2).angle_deg
 
