@@ -20,8 +20,9 @@ which do not depend on the stamps' scatter). So the regression coefficient
 walking, squats and knee extensions give 0.85-1.07 and −0.36-0.12 (±15 %; ±5 % at 100 Hz, too
 little to cost anything, −1.06-0.37 with standard errors up to 0.67; BENCHMARKS.md, session 20).
 
-:class:`JitterClock` is the regular clock (a first-order phase-locked loop on the stamps, causal, so
-online and batch rebuild the same times).
+:class:`JitterClock` is the regular clock (a second-order phase-locked loop on the stamps, causal, so
+online and batch rebuild the same times); :func:`stamps_scatter_about_a_clock` judges a whole
+recording, :class:`ClockTest` a live stream as its rows come.
 """
 
 from __future__ import annotations
@@ -184,7 +185,8 @@ class ClockTest:
     A row's evidence is complete when the next row arrives (a sample is predicted from both its
     neighbours). From MIN_TEST_VALUES rate components on, the test decides "jittered" where the running
     regression meets the whole-file rule, and gives up (the stamps are the sample times, or cannot
-    tell) where β exceeds BETA_CLOCK by BETA_MARGIN standard errors or after MAX_TEST_S.
+    tell) where β exceeds BETA_CLOCK by BETA_MARGIN standard errors, or after MAX_TEST_S of rows
+    whatever the evidence (a still stream never gives any).
 
     Args:
         period_s: the sample period (s).
@@ -193,8 +195,7 @@ class ClockTest:
     def __init__(self, period_s: float) -> None:
         self.period_s = period_s
         self.clock = JitterClock(period_s)
-        self.decided = False
-        self.jittered = False
+        self.decided = False  # a verdict either way: the test has stopped
         self._hist_t = np.empty(0)  # the last (up to) 3 rows: stamps, clock times, rates
         self._hist_c = np.empty(0)
         self._hist_g: tuple[FloatArray, FloatArray] = (np.empty((0, 3)), np.empty((0, 3)))
@@ -228,7 +229,7 @@ class ClockTest:
         scatter = np.sqrt(run[:, 4] / rows) / self.period_s
         enough = run[:, 3] >= MIN_TEST_VALUES
         hit = enough & (scatter >= MIN_SCATTER) & (beta + BETA_MARGIN * se < BETA_CLOCK)
-        stop = enough & ((beta - BETA_MARGIN * se > BETA_CLOCK) | (rows * self.period_s >= MAX_TEST_S))
+        stop = (enough & (beta - BETA_MARGIN * se > BETA_CLOCK)) | (rows * self.period_s >= MAX_TEST_S)
         self._sums = run[-1].copy()
         self._rows += n
         self._hist_t, self._hist_c = tt[-3:], cc[-3:]
@@ -236,7 +237,7 @@ class ClockTest:
         k_hit = int(np.argmax(hit)) if hit.any() else n
         k_stop = int(np.argmax(stop)) if stop.any() else n
         if k_hit < n and k_hit <= k_stop:
-            self.decided = self.jittered = True
+            self.decided = True
             return clock, k_hit
         if k_stop < n:
             self.decided = True

@@ -9,7 +9,13 @@ import numpy as np
 import pytest
 
 from pipeline import KneePipeline, PipelineParams, pipeline_for, process
-from pipeline.jitter_clock import ClockTest, JitterClock, stamp_regression, stamps_scatter_about_a_clock
+from pipeline.jitter_clock import (
+    MAX_TEST_S,
+    ClockTest,
+    JitterClock,
+    stamp_regression,
+    stamps_scatter_about_a_clock,
+)
 from pipeline.knee import recording_params
 from pipeline.recording import Recording
 from pipeline.simulate import SimParams, Simulation, simulate
@@ -152,3 +158,9 @@ def test_online_the_test_leaves_irregular_samples_and_still_starts_alone() -> No
     still = scattered(still, 0.0, 0)
     _, hit = test.observe(still.t[:2400], still.gyr1[:2400], still.gyr2[:2400])
     assert hit is None and not test.decided
+    # a stream that stays still gives no evidence; the test stops after MAX_TEST_S all the same
+    rng = np.random.default_rng(3)
+    n = int(MAX_TEST_S / 0.01) + 10
+    stamps = 24.0 + np.arange(n) * 0.01 + rng.uniform(-0.002, 0.002, n)
+    _, hit = test.observe(stamps, rng.normal(0.0, 0.003, (n, 3)), rng.normal(0.0, 0.003, (n, 3)))
+    assert hit is None and test.decided
