@@ -512,11 +512,11 @@ class KneePipeline:
         clock = self._clock
         if isinstance(clock, ArrivalClock):
             return (
-                f"a host's arrival stamps of packets: sample times rebuilt at {1.0 / clock.period_s:.4g} Hz"
+                f"a host's arrival stamps of packets: sample times rebuilt at {1.0 / clock.period_s:.3g} Hz"
             )
         if isinstance(clock, JitterClock):
             return (
-                f"scattered about a {1.0 / clock.period_s:.4g} Hz sample clock (the gyroscopes say so): "
+                f"scattered about a {1.0 / clock.period_s:.3g} Hz sample clock (the gyroscopes say so): "
                 "sample times rebuilt on it"
             )
         return ""

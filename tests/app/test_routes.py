@@ -162,9 +162,25 @@ def test_session_stores_the_pipelines_sensor_notes(client: TestClient) -> None:
     notes = done["sensor_notes"].split("\n")
     assert notes[0].startswith("magnetometers: ") and "sensor 2 inconsistent" in notes[0], notes
     assert notes[0].endswith("magnetometers ignored"), notes
-    assert all(n.startswith(("magnetometers: ", "gyro offsets: ")) for n in notes), notes
+    assert all(n.startswith(("magnetometers: ", "gyro offsets: ", "timestamps: ")) for n in notes), notes
     exported = client.get(f"/api/sessions/{sid}/export.json").json()["session"]
     assert exported["sensor_notes"] == done["sensor_notes"]
+
+
+def test_an_upload_with_scattered_stamps_says_its_times_were_rebuilt(client: TestClient) -> None:
+    """A walk stamped within ±30 % of its 10 ms period (a bridge stamping each sample as it reads it):
+    the replay rebuilds the sample times on the regular clock, and the ended session says so."""
+    rec = small_recording(seconds=8.0, seed=0, exercise="walking")
+    rng = np.random.default_rng(5)
+    scattered = dataclasses.replace(rec, t=rec.t + rng.uniform(-0.3, 0.3, len(rec)) * 0.01)
+    buf = io.StringIO()
+    write_csv(scattered, buf)
+    r = client.post("/api/recordings", files={"file": ("walk.csv", buf.getvalue().encode())})
+    assert r.status_code == 201, r.text
+    done = _wait_status(client, r.json()["id"], {"completed", "failed"})
+    assert done["status"] == "completed", done["failure_reason"]
+    notes = (done["sensor_notes"] or "").split("\n")
+    assert any(n.startswith("timestamps: scattered about a 100 Hz sample clock") for n in notes), notes
 
 
 def test_bad_upload_names_row_and_column_and_stores_nothing(client: TestClient, settings: Settings) -> None:
