@@ -59,8 +59,9 @@ MIN_RATE_CHANGE = 0.05
 #: rate components that must count before any verdict (on a few dozen, the standard error is no
 #: guide: walking's first 0.5 s of motion gave β = 2.9 ± 1.6 on 18 of them)
 MIN_TEST_VALUES = 500
-#: online (``ClockTest``): how long the test goes on without a verdict (s)
+#: online (``ClockTest``): how long the test goes on without a verdict (s), and the rows it judges at once
 MAX_TEST_S = 120.0
+GROUP_ROWS = 32
 
 
 class JitterClock:
@@ -167,6 +168,13 @@ def stamp_regression(
     return float(beta[0]), float(se[0]), scatter
 
 
+def _says_clock(beta: FloatArray, se: FloatArray, scatter: FloatArray) -> NDArray[np.bool_]:
+    """The rule (elementwise): the stamps scatter enough, and β lies below BETA_CLOCK by BETA_MARGIN
+    standard errors (NaN, where nothing tells: False)."""
+    with np.errstate(invalid="ignore"):
+        return (scatter >= MIN_SCATTER) & (beta + BETA_MARGIN * se < BETA_CLOCK)
+
+
 def stamps_scatter_about_a_clock(t: FloatArray, gyrs: tuple[FloatArray, ...], period_s: float) -> bool:
     """Whether stamps t (N,) s are a regular sample clock read with jitter (rather than the times
     of irregular samples), judged by the gyroscopes ``gyrs``; False where they cannot tell."""
@@ -174,7 +182,7 @@ def stamps_scatter_about_a_clock(t: FloatArray, gyrs: tuple[FloatArray, ...], pe
     if dt.size == 0 or float(np.max(np.abs(dt - period_s))) < MIN_SCATTER * period_s:
         return False  # regular stamps (the common case, and the test's loop costs 1 µs a row)
     beta, se, scatter = stamp_regression(t, gyrs, period_s)
-    return scatter >= MIN_SCATTER and bool(beta + BETA_MARGIN * se < BETA_CLOCK)
+    return bool(_says_clock(np.array(beta), np.array(se), np.array(scatter)))
 
 
 class ClockTest:
@@ -182,11 +190,13 @@ class ClockTest:
     time, the same verdict on the same row either way), it says at which row the evidence became
     decisive. Its own JitterClock runs along, so a pipeline that takes the verdict continues on it.
 
+    The rows are judged in groups of GROUP_ROWS (a verdict falls on a group's last row): one row at
+    a time, the vectorised regression cost about 175 µs a row, a group of them about as much as one.
     A row's evidence is complete when the next row arrives (a sample is predicted from both its
-    neighbours). From MIN_TEST_VALUES rate components on, the test decides "jittered" where the running
-    regression meets the whole-file rule, and gives up (the stamps are the sample times, or cannot
-    tell) where β exceeds BETA_CLOCK by BETA_MARGIN standard errors, or after MAX_TEST_S of rows
-    whatever the evidence (a still stream never gives any).
+    neighbours). From MIN_TEST_VALUES rate components on, the test decides "jittered" where the
+    running regression meets the whole-file rule, and gives up (the stamps are the sample times, or
+    cannot tell) where β exceeds BETA_CLOCK by BETA_MARGIN standard errors, or after MAX_TEST_S of
+    rows whatever the evidence (a still stream never gives any).
 
     Args:
         period_s: the sample period (s).
@@ -196,11 +206,13 @@ class ClockTest:
         self.period_s = period_s
         self.clock = JitterClock(period_s)
         self.decided = False  # a verdict either way: the test has stopped
-        self._hist_t = np.empty(0)  # the last (up to) 3 rows: stamps, clock times, rates
+        self._hist_t = np.empty(0)  # the last (up to) 3 judged rows: stamps, clock times, rates
         self._hist_c = np.empty(0)
         self._hist_g: tuple[FloatArray, FloatArray] = (np.empty((0, 3)), np.empty((0, 3)))
+        self._pending: list[tuple[FloatArray, FloatArray, FloatArray, FloatArray]] = []  # rows not judged yet
+        self._n_pending = 0
         self._sums = np.zeros(5)  # Σ r·D, Σ D·D, Σ r·r, values, Σ (t − t̂)²
-        self._rows = 0  # rows seen
+        self._rows = 0  # rows judged
 
     def observe(self, t: FloatArray, gyr1: FloatArray, gyr2: FloatArray) -> tuple[FloatArray, int | None]:
         """Stamps t (N,) s and raw rates (N, 3) rad/s of the next rows; returns their clock times
@@ -209,26 +221,45 @@ class ClockTest:
         clock = self.clock.times(t)
         if self.decided:
             return clock, None
+        self._pending.append((t, clock, gyr1, gyr2))
+        self._n_pending += t.shape[0]
+        ready = (self._n_pending // GROUP_ROWS) * GROUP_ROWS  # whole groups to judge now
+        if ready == 0:
+            return clock, None
+        pend = [np.concatenate([p[i] for p in self._pending]) for i in range(4)]
+        rest = self._n_pending - ready
+        self._pending = [(pend[0][ready:], pend[1][ready:], pend[2][ready:], pend[3][ready:])] if rest else []
+        self._n_pending = rest
+        hit = self._judge(pend[0][:ready], pend[1][:ready], pend[2][:ready], pend[3][:ready])
+        if hit is None:
+            return clock, None
+        # the hit row's index among this call's rows (the pending rows before them came first)
+        return clock, hit - (ready + rest - t.shape[0])
+
+    def _judge(self, t: FloatArray, clock: FloatArray, gyr1: FloatArray, gyr2: FloatArray) -> int | None:
+        """Add whole groups of rows to the regression; the index of the row (a group's last) where
+        it found a clock, else None (``decided`` says whether it gave up)."""
         h = self._hist_t.shape[0]
         tt = np.concatenate([self._hist_t, t])
         cc = np.concatenate([self._hist_c, clock])
         gs = (np.concatenate([self._hist_g[0], gyr1]), np.concatenate([self._hist_g[1], gyr2]))
         n = t.shape[0]
-        # the new rows' running sums, row by row, in the order a one-row-at-a-time feed adds them
+        # the rows' running sums, row by row, in order
         inc = np.zeros((n, 5))
         inc[:, 4] = (t - clock) ** 2
         if tt.shape[0] >= 3:
             terms = np.stack(_row_terms(tt, cc, gs, self.period_s), axis=1)  # interior rows 1 … L − 2
-            # interior row j is complete with row j + 1, which is new row j + 1 − h
+            # interior row j is complete with row j + 1, which is row j + 1 − h here
             first = max(h - 1, 1)
             for j in range(first, tt.shape[0] - 1):
                 inc[j + 1 - h, :4] = terms[j - 1]
-        run = np.cumsum(np.concatenate([self._sums[None], inc]), axis=0)[1:]
-        rows = self._rows + np.arange(1, n + 1)
+        run = np.cumsum(np.concatenate([self._sums[None], inc]), axis=0)[GROUP_ROWS::GROUP_ROWS]
+        ends = np.arange(GROUP_ROWS - 1, n, GROUP_ROWS)  # the groups' last rows
+        rows = self._rows + ends + 1
         beta, se = _verdict(run[:, 0], run[:, 1], run[:, 2], run[:, 3])
         scatter = np.sqrt(run[:, 4] / rows) / self.period_s
         enough = run[:, 3] >= MIN_TEST_VALUES
-        hit = enough & (scatter >= MIN_SCATTER) & (beta + BETA_MARGIN * se < BETA_CLOCK)
+        hit = enough & _says_clock(beta, se, scatter)
         stop = (enough & (beta - BETA_MARGIN * se > BETA_CLOCK)) | (rows * self.period_s >= MAX_TEST_S)
         self._sums = run[-1].copy()
         self._rows += n
@@ -238,7 +269,7 @@ class ClockTest:
         k_stop = int(np.argmax(stop)) if stop.any() else n
         if k_hit < n and k_hit <= k_stop:
             self.decided = True
-            return clock, k_hit
+            return int(ends[k_hit])
         if k_stop < n:
             self.decided = True
-        return clock, None
+        return None
