@@ -85,10 +85,13 @@ def run_block(
     kcfg: FloatArray, kst: FloatArray, zq: FloatArray, ev: FloatArray, rcfg: FloatArray, rst: FloatArray,
     t: FloatArray, g1: FloatArray, a1: FloatArray, g2: FloatArray, a2: FloatArray,
     gi1: FloatArray, gi2: FloatArray,
-    q1: FloatArray, q2: FloatArray, mag: FloatArray, rng: np.random.Generator, out: FloatArray,
+    q1: FloatArray, q2: FloatArray, mag: FloatArray, sat: FloatArray, rng: np.random.Generator,
+    out: FloatArray,
 ) -> None:  # fmt: skip
     """Process samples t (n,) s; g, a (n, 3) rad/s, m/s² in sensor frames; q (n, 4) q_earth_sensor;
-    mag (n,) 1.0 where both sensors delivered a magnetometer sample. gi (n, 3) rad/s are the rates
+    mag (n,) 1.0 where both sensors delivered a magnetometer sample; sat (n,) 1.0 where a gyroscope
+    reading was saturated (``pipeline.gyro_saturation``: the axis filter learns nothing from the
+    row; its rates, rebuilt from the hinge or not, still feed the angle stage). gi (n, 3) rad/s are the rates
     the orientation filters integrated over each row's interval: g, except over an interval that
     lost samples (``pipeline.timebase.bridge_lost_samples``); the angle stage's gyro fusion
     integrates them.
@@ -156,7 +159,7 @@ def run_block(
             for i in range(3):
                 d1[i] = g1[k, i] - (r12[i, 0] * g2[k, 0] + r12[i, 1] * g2[k, 1] + r12[i, 2] * g2[k, 2])
                 d2[i] = g2[k, i] - (r12[0, i] * g1[k, 0] + r12[1, i] * g1[k, 1] + r12[2, i] * g1[k, 2])
-        if dt > 0.0:
+        if dt > 0.0 and sat[k] == 0.0:
             events |= axis_step(
                 acfg, asc, p1, p2, logw, w, ll, anc, tmp1, tmp2, est, m1, m2, dir1, dir2,
                 g1[k], g2[k], d1, d2, dt, rng, buf, r1, r2, rz, stat, mag_recent, rel, hd, mr,

@@ -35,12 +35,14 @@ from pipeline.axis.filter_state import (
 )
 from pipeline.axis.particle_filter import initialise
 from pipeline.gyro_offset import WIDE_LIMIT_DEG_S, StillSecondOffsets
+from pipeline.gyro_saturation import SaturationDetector, hinge_rates
 from pipeline.jitter_clock import ClockTest, JitterClock, stamps_scatter_about_a_clock
 from pipeline.kernel import (
     N_OUT,
     O_ANGLE,
     O_BIAS,
     O_CONVERGED,
+    O_DELTA,
     O_EVENTS,
     O_J1,
     O_J2,
@@ -62,6 +64,7 @@ from pipeline.orientation import (
     VqfParams,
     make_orientation_filter,
 )
+from pipeline.quaternion import to_matrix
 from pipeline.recording import Recording, Sample
 from pipeline.rom import RomParams, new_rom_state
 from pipeline.timebase import (
@@ -75,6 +78,7 @@ from pipeline.timebase import (
 from pipeline.zero_pose import apply_zero_request
 
 FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
 
 #: a magnetometer was found out of its gyroscope's frame on this sample: both are ignored from here
 #: on (``pipeline.mag_frame``; set outside the kernel, whose bits stop at 64)
@@ -260,6 +264,8 @@ class Summary:
     # sample times rebuilt from the stamps (pipeline.timebase, pipeline.jitter_clock; "" if the
     # stamps were integrated as they are)
     timestamps: str = ""
+    # gyroscope readings stuck at the range limit (pipeline.gyro_saturation; "" if none)
+    gyro_range: str = ""
 
     def lines(self) -> list[str]:
         """A one-screen human summary."""
@@ -288,6 +294,7 @@ class Summary:
             + ([f"magnetometers     {self.magnetometer}"] if self.magnetometer else [])
             + ([f"gyro offsets      {self.gyro_offset}"] if self.gyro_offset else [])
             + ([f"timestamps        {self.timestamps}"] if self.timestamps else [])
+            + ([f"gyro range        {self.gyro_range}"] if self.gyro_range else [])
         )
 
 
@@ -372,6 +379,9 @@ class KneePipeline:
             if self.params.check_gyro_offset
             else None
         )
+        # each gyroscope's readings at its range limit, and the rows whose rates the hinge rebuilt
+        self._sat = (SaturationDetector(), SaturationDetector())
+        self._rebuilt_rows = 0
 
     # --- the online API ---------------------------------------------------------------------------
     def update(self, sample: Sample) -> Frame:
@@ -392,7 +402,10 @@ class KneePipeline:
         dt_o = min(dt, MAX_GAP_S)
         if dt > MAX_GAP_S:
             self._restart_orientation()
-        gyr = (np.array(sample.gyr1, dtype=np.float64), np.array(sample.gyr2, dtype=np.float64))
+        read = (np.array(sample.gyr1, dtype=np.float64), np.array(sample.gyr2, dtype=np.float64))
+        sat = (self._sat[0].observe(read[0])[0], self._sat[1].observe(read[1])[0])
+        saturated = bool(sat[0].any() or sat[1].any())
+        gyr = self._rebuilt(read, sat, dt) if saturated else read
         bridged = list(gyr)
         period = self._known_period()
         if lost_samples(dt, period, MAX_GAP_S):  # checked first: this is the per-sample hot path
@@ -440,6 +453,7 @@ class KneePipeline:
             q1.reshape(1, 4),
             q2.reshape(1, 4),
             np.array([1.0 if mag1 is not None and mag2 is not None else 0.0]),
+            np.array([1.0 if saturated else 0.0]),
         )
         self._prev_t = t
         self._prev_stamp = sample.t
@@ -447,7 +461,10 @@ class KneePipeline:
         off = self._gyro_off
         if off is not None and not off.decided:
             acc = (np.asarray(sample.acc1, dtype=np.float64), np.asarray(sample.acc2, dtype=np.float64))
-            if off.observe(np.array([t]), gyr[0][None], gyr[1][None], acc[0][None], acc[1][None]) is not None:
+            if (
+                off.observe(np.array([t]), read[0][None], read[1][None], acc[0][None], acc[1][None])
+                is not None
+            ):
                 self._widen_gyro_bias()
         if check is not None and check.dropped and not was_dropped:
             out[0, O_EVENTS] = float(int(out[0, O_EVENTS]) | EV_MAGS_DROPPED)
@@ -505,6 +522,23 @@ class KneePipeline:
             magnetometer=self._mag_check.status() if self._mag_seen and self._mag_check else "",
             gyro_offset=self._gyro_off.status() if self._gyro_off is not None else "",
             timestamps=self._timebase_note(),
+            gyro_range=self._saturation_note(),
+        )
+
+    def _saturation_note(self) -> str:
+        """Which gyroscopes saturated, on how many rows, and how many rows the hinge rebuilt ("" if
+        none did)."""
+        hit = [
+            f"gyroscope {k + 1} at ±{math.degrees(d.limit_rad_s):.0f} deg/s on "
+            f"{100.0 * d.saturated_rows / d.rows:.1f}% of rows"
+            for k, d in enumerate(self._sat)
+            if d.saturated_rows
+        ]
+        if not hit:
+            return ""
+        return (
+            f"{', '.join(hit)}: rates rebuilt from the hinge on {self._rebuilt_rows} rows "
+            "(the rest as read); set a wider gyroscope range"
         )
 
     def _timebase_note(self) -> str:
@@ -562,6 +596,26 @@ class KneePipeline:
         for k in off.beyond():
             self._filters[k].widen_bias(off.mean[k], WIDE_LIMIT_DEG_S)
 
+    def _rebuilt(
+        self, read: tuple[FloatArray, FloatArray], sat: tuple[BoolArray, BoolArray], dt: float
+    ) -> tuple[FloatArray, FloatArray]:
+        """A row's gyroscope readings (2 × (3,) rad/s) with their saturated components ``sat``
+        rebuilt from the hinge (``pipeline.gyro_saturation.hinge_rates``) once the axis has
+        converged, from the state the previous row left; the readings as they are before that, after
+        a gap (dt s beyond MAX_GAP_S: the filters restart) or where the hinge cannot say."""
+        o = self._last_out
+        if self._n == 0 or dt > MAX_GAP_S or o[O_CONVERGED] == 0.0 or not math.isfinite(o[O_DELTA]):
+            return read
+        rates = hinge_rates(
+            read[0], read[1], self._filters[0].bias, self._filters[1].bias, sat[0], sat[1],
+            to_matrix(self._last_q[0]), to_matrix(self._last_q[1]), math.radians(o[O_DELTA]),
+            o[O_J2 : O_J2 + 3], dt,
+        )  # fmt: skip
+        if rates is None:
+            return read
+        self._rebuilt_rows += 1
+        return rates
+
     def _known_period(self) -> float:
         """The sample period (s) once the rate is known; infinite while it is still measured (no
         interval then counts as one that lost samples)."""
@@ -594,12 +648,13 @@ class KneePipeline:
     def _run(
         self, t: FloatArray, stamps: FloatArray, g1: FloatArray, a1: FloatArray, g2: FloatArray,
         a2: FloatArray, gi: tuple[FloatArray, FloatArray], q1: FloatArray, q2: FloatArray,
-        mag: FloatArray,
+        mag: FloatArray, sat: FloatArray,
     ) -> FloatArray:  # fmt: skip
         """The compiled stages 2-4 over integration times t (N,) s; ``stamps`` (N,) s are reported.
 
         g (N, 3) rad/s are the sampled rates, gi (2 × (N, 3)) the ones the orientation filters
-        integrated (bridged over lost samples), both minus the filters' bias estimates.
+        integrated (bridged over lost samples), both minus the filters' bias estimates; sat (N,)
+        1.0 on rows with a saturated gyroscope reading.
         """
         ax = self._ax
         out = np.empty((t.shape[0], N_OUT))
@@ -610,7 +665,8 @@ class KneePipeline:
             np.ascontiguousarray(t), np.ascontiguousarray(g1), np.ascontiguousarray(a1),
             np.ascontiguousarray(g2), np.ascontiguousarray(a2), np.ascontiguousarray(gi[0]),
             np.ascontiguousarray(gi[1]), np.ascontiguousarray(q1),
-            np.ascontiguousarray(q2), np.ascontiguousarray(mag, dtype=np.float64), self._rng, out,
+            np.ascontiguousarray(q2), np.ascontiguousarray(mag, dtype=np.float64),
+            np.ascontiguousarray(sat, dtype=np.float64), self._rng, out,
         )  # fmt: skip
         if self._n == 0:
             self._t0 = float(stamps[0])
@@ -675,7 +731,8 @@ class KneePipeline:
             t = rec.t
             if self._clock_test is not None:
                 t = self._test_stamps(rec.t, self._clock_test.observe(rec.t, rec.gyr1, rec.gyr2))
-        return self._process_times(rec, t)
+        sat = (self._sat[0].observe(rec.gyr1), self._sat[1].observe(rec.gyr2))
+        return self._process_times(rec, t, sat)
 
     def _test_stamps(self, stamps: FloatArray, verdict: tuple[FloatArray, int | None]) -> FloatArray:
         """The rows' integration times given the online clock test's ``verdict`` on them (its clock
@@ -692,8 +749,9 @@ class KneePipeline:
             self._clock_test = None
         return stamps
 
-    def _process_times(self, rec: Recording, t: FloatArray) -> Result:
-        """``process_block`` once the integration times t (N,) s of the rows are known."""
+    def _process_times(self, rec: Recording, t: FloatArray, sat: tuple[BoolArray, BoolArray]) -> Result:
+        """``process_block`` once the integration times t (N,) s of the rows and their saturated
+        gyroscope readings (2 × (N, 3) bool) are known."""
         n = len(rec)
         dt = np.empty(n)
         dt[0] = 1.0 / self.rate_hz if self._prev_t is None else t[0] - self._prev_t
@@ -703,19 +761,49 @@ class KneePipeline:
         gaps = np.flatnonzero(dt[1:] > MAX_GAP_S)
         if gaps.size:  # restart the filters at each gap: process the pieces one after the other
             cut = int(gaps[0]) + 1
-            first = self._process_times(rec.slice(0, cut), t[:cut])
-            second = self._process_times(rec.slice(cut, n), t[cut:])
+            first = self._process_times(rec.slice(0, cut), t[:cut], (sat[0][:cut], sat[1][:cut]))
+            second = self._process_times(rec.slice(cut, n), t[cut:], (sat[0][cut:], sat[1][cut:]))
             return _concat([first, second])
         off = self._gyro_off
         widen = False
         if off is not None and not off.decided:
             k = off.observe(t, rec.gyr1, rec.gyr2, rec.acc1, rec.acc2)
             if k is not None and k < n - 1:  # the filters change after row k, as online
-                first = self._process_times(rec.slice(0, k + 1), t[: k + 1])
+                c = k + 1
+                first = self._process_times(rec.slice(0, c), t[:c], (sat[0][:c], sat[1][:c]))
                 self._widen_gyro_bias()
-                second = self._process_times(rec.slice(k + 1, n), t[k + 1 :])
+                second = self._process_times(rec.slice(c, n), t[c:], (sat[0][c:], sat[1][c:]))
                 return _concat([first, second])
             widen = k is not None
+        rows = np.flatnonzero(sat[0].any(axis=1) | sat[1].any(axis=1))
+        if rows.size == 0:
+            result = self._integrate(rec, t, dt, np.zeros(n))
+        else:
+            # a saturated row's rates are rebuilt from the state the rows before it left (as online):
+            # the rows between them in one pass, each saturated row on its own
+            parts: list[Result] = []
+            start = 0
+            for k in (int(r) for r in rows):
+                if k > start:
+                    parts.append(
+                        self._integrate(rec.slice(start, k), t[start:k], dt[start:k], np.zeros(k - start))
+                    )
+                row = rec.slice(k, k + 1)
+                g = self._rebuilt((row.gyr1[0], row.gyr2[0]), (sat[0][k], sat[1][k]), float(dt[k]))
+                row = replace(row, gyr1=g[0][None], gyr2=g[1][None])
+                parts.append(self._integrate(row, t[k : k + 1], dt[k : k + 1], np.ones(1)))
+                start = k + 1
+            if start < n:
+                parts.append(self._integrate(rec.slice(start, n), t[start:], dt[start:], np.zeros(n - start)))
+            result = _concat(parts)
+        if widen:
+            self._widen_gyro_bias()
+        return result
+
+    def _integrate(self, rec: Recording, t: FloatArray, dt: FloatArray, sat: FloatArray) -> Result:
+        """The filters and the compiled stages over rows with no gap inside (t, dt (N,) s; sat (N,)
+        1.0 on rows with a saturated reading, whose rates are already rebuilt)."""
+        n = len(rec)
         dt_o = np.minimum(dt, MAX_GAP_S)
         period = self._known_period()
         b1 = bridge_lost_samples(rec.gyr1, dt, self._prev_gyr[0], period, MAX_GAP_S)
@@ -732,12 +820,10 @@ class KneePipeline:
         # bias estimates (a bias of 0.5-1°/s tilts the axis a gyro sees by about bias / rate)
         bias1, bias2 = self._filters[0].batch_bias, self._filters[1].batch_bias
         g1, g2 = rec.gyr1 - bias1, rec.gyr2 - bias2
-        out = self._run(t, rec.t, g1, rec.acc1, g2, rec.acc2, (b1 - bias1, b2 - bias2), q1, q2, mag)
+        out = self._run(t, rec.t, g1, rec.acc1, g2, rec.acc2, (b1 - bias1, b2 - bias2), q1, q2, mag, sat)
         self._prev_t = float(t[-1])
         self._prev_stamp = float(rec.t[-1])
         self._last_q = (q1[-1].copy(), q2[-1].copy())
-        if widen:
-            self._widen_gyro_bias()
         return Result(
             t=rec.t.copy(),
             angle_deg=out[:, O_ANGLE].copy(),

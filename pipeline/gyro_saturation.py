@@ -1,0 +1,165 @@
+"""Gyroscope readings stuck at the sensor's range limit, and the rates the hinge gives them.
+
+Many MEMS gyroscopes power up at ±250°/s (4.36 rad/s: MPU-6050/9250, ICM-20948, LSM6DS3), and
+the shank turns faster than that in ordinary walking (swing peaks of 300-450°/s). A saturated reading
+sticks at the limit while the segment turns on: every such sample loses rotation, a few degrees per
+stride, which the orientation filter integrates and its accelerometer correction mends only over
+seconds. Simulated walking read by ±250°/s gyroscopes (7-14 % of the shank's rows saturated) reads 2.6-38°
+off after 10 s instead of 0.2-0.4°; with the rebuild below, 0.3-0.5° (BENCHMARKS.md, session 21).
+Where the flesh moves the sensor off the hinge (soft tissue), the hinge's rate is off by the
+wobble's, amplified where the axis lies along a saturated gyroscope axis: 2-14° there, from 4-36°.
+
+:class:`SaturationDetector` finds such readings causally, per gyroscope axis and sign: a reading that
+repeats the previous one exactly, at the largest magnitude that axis and sign have seen and at least
+MIN_LIMIT_RAD_S (the smallest common range is ±125°/s = 2.18 rad/s), sets the limit; from then on
+every reading within LIMIT_TOL of it is saturated, until one beyond it shows there was no limit
+there. (A real rate at its peak changes by far more than a count of the ADC from one sample to the
+next; a duplicated row or a rig turning at a constant rate is harmless: the hinge's rate for it is
+the reading's.) The detector sees the raw rows, the same online and in batch.
+
+:func:`hinge_rates` rebuilds the saturated components from the hinge: the shank's rate is the
+thigh's plus the flexion rate along the axis, g2 = A g1 + θ̇ j2 with A = R2ᵀ Rz(δ)ᵀ R1 (sensor 1 →
+sensor 2 at the interval's midpoint). With up to two components of the six saturated, the other
+equations give θ̇ and the saturated ones by least squares. Each rebuilt component keeps the sign of
+its reading and at least its magnitude (the true rate is beyond the limit).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+#: the smallest limit recognised (rad/s): the smallest common range is ±125°/s = 2.18 rad/s, and a
+#: slow movement quantised coarsely can repeat a reading below it
+MIN_LIMIT_RAD_S = 2.0
+#: a reading within this share of the limit is saturated (int16 ranges are 1 count wider on the
+#: negative side: 3e-5)
+LIMIT_TOL = 1e-3
+#: the least singular value of the hinge equations' matrix for a rebuild: with the axis almost along
+#: the saturated components the others say too little about the flexion rate
+MIN_CONDITION = 0.05
+
+
+@nb.njit(cache=True)
+def _scan(
+    g: FloatArray, peak: FloatArray, limit: FloatArray, found: FloatArray, prev: FloatArray,
+    out: NDArray[np.bool_],
+) -> None:  # fmt: skip
+    """out (N, 3) := saturated readings of g (N, 3); peak, limit, found (2, 3) per sign (row 0: +,
+    1: −) and axis: the largest magnitude seen, the limit (NaN while none is known), the largest
+    limit ever set (0: none); prev (3,) the previous reading (NaN: none)."""
+    for k in range(g.shape[0]):
+        for a in range(3):
+            v = g[k, a]
+            s = 0 if v >= 0.0 else 1
+            m = abs(v)
+            sat = False
+            lim = limit[s, a]
+            if lim == lim:
+                if m > lim * (1.0 + LIMIT_TOL):
+                    limit[s, a] = math.nan  # a reading beyond it: no limit there
+                elif m >= lim * (1.0 - LIMIT_TOL):
+                    sat = True
+            if limit[s, a] != limit[s, a] and v == prev[a] and m >= MIN_LIMIT_RAD_S and m >= peak[s, a]:
+                limit[s, a] = m
+                found[s, a] = max(found[s, a], m)
+                sat = True
+            if m > peak[s, a]:
+                peak[s, a] = m
+            prev[a] = v
+            out[k, a] = sat
+
+
+class SaturationDetector:
+    """Saturated readings of one gyroscope, found causally (see the module docstring)."""
+
+    def __init__(self) -> None:
+        self._peak = np.zeros((2, 3))
+        self._limit = np.full((2, 3), math.nan)
+        self._found = np.zeros((2, 3))
+        self._prev = np.full(3, math.nan)
+        #: rows seen and rows with a saturated reading
+        self.rows = 0
+        self.saturated_rows = 0
+
+    def observe(self, g: FloatArray) -> BoolArray:
+        """(N, 3) bool: which readings of g (N, 3) rad/s, the next rows, are saturated."""
+        g = np.ascontiguousarray(g, dtype=np.float64).reshape(-1, 3)
+        out = np.zeros(g.shape, dtype=np.bool_)
+        _scan(g, self._peak, self._limit, self._found, self._prev, out)
+        self.rows += g.shape[0]
+        self.saturated_rows += int(out.any(axis=1).sum())
+        return out
+
+    @property
+    def limit_rad_s(self) -> float:
+        """The largest limit found so far (rad/s), NaN if none."""
+        top = float(self._found.max())
+        return top if top > 0.0 else math.nan
+
+
+def _rotation(w: FloatArray, dt: float) -> FloatArray:
+    """(3, 3) rotation by the rate w (3,) rad/s over dt s (Rodrigues)."""
+    angle = float(np.linalg.norm(w)) * dt
+    if angle < 1e-12:
+        return np.eye(3)
+    k = w / np.linalg.norm(w)
+    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    r: FloatArray = np.eye(3) + math.sin(angle) * kx + (1.0 - math.cos(angle)) * (kx @ kx)
+    return r
+
+
+def hinge_rates(
+    g1: FloatArray, g2: FloatArray, b1: FloatArray, b2: FloatArray, sat1: BoolArray, sat2: BoolArray,
+    r1: FloatArray, r2: FloatArray, delta_rad: float, j2: FloatArray, dt: float,
+) -> tuple[FloatArray, FloatArray] | None:  # fmt: skip
+    """Both gyroscopes' readings (3,) rad/s with the saturated components rebuilt from the hinge.
+
+    Args:
+        g1, g2: (3,) rad/s, the readings, sensor frames.
+        b1, b2: (3,) rad/s, the filters' bias estimates (the hinge holds for the rates without them).
+        sat1, sat2: (3,) bool, the saturated components.
+        r1, r2: (3, 3) q_earth_sensor of each sensor at the start of the interval.
+        delta_rad: the angle stage's heading correction δ (Rz(δ) R2 shares R1's heading).
+        j2: (3,) the knee axis in sensor 2's frame, signed so that R1 j1 ≈ Rz(δ) R2 j2.
+        dt: the interval the rates cover (s).
+    Returns None when the equations cannot give them (three or more components saturated, or the
+    axis almost along the saturated ones).
+    """
+    i1, i2 = np.flatnonzero(sat1), np.flatnonzero(sat2)
+    if i1.size + i2.size > 2:
+        return None
+    h1, h2 = g1 - b1, g2 - b2
+    # the orientations at the interval's midpoint, turned by the readings (saturated ones too:
+    # half a sample's rotation)
+    m1 = r1 @ _rotation(h1, 0.5 * dt)
+    m2 = r2 @ _rotation(h2, 0.5 * dt)
+    c, s = math.cos(delta_rad), math.sin(delta_rad)
+    rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    a = m2.T @ rz.T @ m1  # sensor 1 -> sensor 2
+    k1, k2 = h1.copy(), h2.copy()
+    k1[i1] = 0.0
+    k2[i2] = 0.0
+    # unknowns (θ̇, saturated g2 components, saturated g1 components): g2 − A g1 − θ̇ j2 = 0
+    cols = [-j2] + [np.eye(3)[i] for i in i2] + [-a[:, i] for i in i1]
+    m = np.stack(cols, axis=1)
+    if np.linalg.svd(m, compute_uv=False)[-1] < MIN_CONDITION:
+        return None
+    u = np.linalg.lstsq(m, a @ k1 - k2, rcond=None)[0]
+    out1, out2 = g1.copy(), g2.copy()
+    for n, i in enumerate(i2):
+        out2[i] = _beyond(float(u[1 + n] + b2[i]), float(g2[i]))
+    for n, i in enumerate(i1):
+        out1[i] = _beyond(float(u[1 + i2.size + n] + b1[i]), float(g1[i]))
+    return out1, out2
+
+
+def _beyond(value: float, reading: float) -> float:
+    """``value`` if it has the reading's sign and at least its magnitude, else the reading."""
+    return value if value * reading > 0.0 and abs(value) > abs(reading) else reading
