@@ -70,11 +70,12 @@ def _finite_or_none(x: Any) -> Any:
 
 def sensor_notes(summary: Any) -> str | None:
     """The summary's notes on the sensors, one line each ("magnetometers: ...", "gyro offsets: ...",
-    "timestamps: ..."), or None when it has none."""
+    "timestamps: ...", "gyro range: ..."), or None when it has none."""
     notes = (
         ("magnetometers", summary.magnetometer),
         ("gyro offsets", summary.gyro_offset),
         ("timestamps", summary.timestamps),
+        ("gyro range", summary.gyro_range),
     )
     lines = [f"{label}: {text}" for label, text in notes if text]
     return "\n".join(lines) or None

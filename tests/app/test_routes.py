@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import io
+import math
 import time
 from pathlib import Path
 
@@ -162,7 +163,8 @@ def test_session_stores_the_pipelines_sensor_notes(client: TestClient) -> None:
     notes = done["sensor_notes"].split("\n")
     assert notes[0].startswith("magnetometers: ") and "sensor 2 inconsistent" in notes[0], notes
     assert notes[0].endswith("magnetometers ignored"), notes
-    assert all(n.startswith(("magnetometers: ", "gyro offsets: ", "timestamps: ")) for n in notes), notes
+    prefixes = ("magnetometers: ", "gyro offsets: ", "timestamps: ", "gyro range: ")
+    assert all(n.startswith(prefixes) for n in notes), notes
     exported = client.get(f"/api/sessions/{sid}/export.json").json()["session"]
     assert exported["sensor_notes"] == done["sensor_notes"]
 
@@ -181,6 +183,22 @@ def test_an_upload_with_scattered_stamps_says_its_times_were_rebuilt(client: Tes
     assert done["status"] == "completed", done["failure_reason"]
     notes = (done["sensor_notes"] or "").split("\n")
     assert any(n.startswith("timestamps: scattered about a 100 Hz sample clock") for n in notes), notes
+
+
+def test_an_upload_from_saturated_gyroscopes_says_so(client: TestClient) -> None:
+    """A walk read by ±250°/s gyroscopes (the shank swings at up to ~440°/s): the ended session
+    names the saturated gyroscope and its limit."""
+    rec = small_recording(seconds=8.0, seed=0, exercise="walking")
+    lim = math.radians(250.0)
+    clipped = dataclasses.replace(rec, gyr1=np.clip(rec.gyr1, -lim, lim), gyr2=np.clip(rec.gyr2, -lim, lim))
+    buf = io.StringIO()
+    write_csv(clipped, buf)
+    r = client.post("/api/recordings", files={"file": ("walk.csv", buf.getvalue().encode())})
+    assert r.status_code == 201, r.text
+    done = _wait_status(client, r.json()["id"], {"completed", "failed"})
+    assert done["status"] == "completed", done["failure_reason"]
+    notes = (done["sensor_notes"] or "").split("\n")
+    assert any(n.startswith("gyro range: gyroscope 2 at ±250 deg/s on ") for n in notes), notes
 
 
 def test_bad_upload_names_row_and_column_and_stores_nothing(client: TestClient, settings: Settings) -> None:
