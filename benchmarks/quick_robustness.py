@@ -16,7 +16,9 @@ it names ("2": the shank's, "12": both) in the axes of an MPU-9250's AK8963 (x a
 reversed against the gyroscope's; ``pipeline.mag_frame``); ``mag_offset_ut`` adds a constant offset
 of that many µT to each sensor's readings (the field is 49 µT). ``gyro_bias_rad_s=0.05`` gives each
 gyroscope axis a constant offset of std 2.9°/s (uncalibrated consumer gyroscopes; the simulator's
-default is 0.57°/s; ``pipeline.gyro_offset``). ``heel_strike_g`` only
+default is 0.57°/s; ``pipeline.gyro_offset``). ``gyro_limit_dps`` reads both
+gyroscopes as 16-bit ones of that range (±250°/s: the MPU-9250's default; the shank's swing reaches
+437°/s in walking: ``pipeline.gyro_saturation``). ``heel_strike_g`` only
 acts in walking (the other exercises have no foot contacts: their row repeats the soft-tissue one).
 """
 
@@ -32,7 +34,9 @@ from pipeline import KneePipeline, PipelineParams, process
 from pipeline.recording import Recording
 from pipeline.simulate import SimParams, simulate
 
-TRANSFORMS = ("drop", "stamp_jitter", "live", "clock", "burst", "mag_axes", "mag_offset_ut")
+TRANSFORMS = (
+    "drop", "stamp_jitter", "live", "clock", "burst", "mag_axes", "mag_offset_ut", "gyro_limit_dps",
+)  # fmt: skip
 #: AK8963 readings in MPU-9250 gyroscope axes: (y, x, −z)
 AK8963 = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 
@@ -71,7 +75,19 @@ def perturbed(rec: Recording, c: dict[str, Any], seed: int) -> tuple[Recording, 
         u = np.array([[-0.7, 0.55, 0.45], [0.85, -0.35, 0.4]])
         u = c["mag_offset_ut"] * u / np.linalg.norm(u, axis=1, keepdims=True)
         out = dataclasses.replace(out, mag1=out.mag1 + u[0], mag2=out.mag2 + u[1])
+    if "gyro_limit_dps" in c:
+        lim = c["gyro_limit_dps"]
+        out = dataclasses.replace(out, gyr1=int16_gyro(out.gyr1, lim), gyr2=int16_gyro(out.gyr2, lim))
     return out, keep
+
+
+def int16_gyro(g: np.ndarray, limit_dps: float) -> np.ndarray:
+    """Rates g (N, 3) rad/s as a 16-bit gyroscope of range ±limit_dps °/s reads them: quantised to
+    its counts and stuck at −32768 and 32767 beyond the range."""
+    lsb = np.radians(limit_dps) / 32768.0
+    counts: np.ndarray = np.clip(np.round(g / lsb), -32768, 32767)
+    read: np.ndarray = counts * lsb
+    return read
 
 
 def run(rec: Recording, c: dict[str, Any], seed: int) -> np.ndarray:
@@ -115,6 +131,12 @@ cases: list[dict[str, Any]] = [
     dict(mag_offset_ut=30.0, soft_tissue=True, off_axis_deg=3.0),
     dict(gyro_bias_rad_s=0.05, soft_tissue=True, off_axis_deg=3.0),
     dict(gyro_bias_rad_s=0.05, soft_tissue=True, off_axis_deg=3.0, magnetometer=False),
+    dict(gyro_limit_dps=250.0),
+    dict(gyro_limit_dps=250.0, magnetometer=False),
+    dict(gyro_limit_dps=250.0, rate_hz=40.0, magnetometer=False),
+    dict(gyro_limit_dps=250.0, live=True, magnetometer=False),
+    dict(gyro_limit_dps=250.0, heel_strike_g=4.0, soft_tissue=True, off_axis_deg=3.0, magnetometer=False),
+    dict(gyro_limit_dps=500.0, soft_tissue=True, off_axis_deg=3.0, magnetometer=False),
 ]
 ex: Any = sys.argv[1] if len(sys.argv) > 1 else "walking"
 for c in cases:
