@@ -240,7 +240,8 @@ class KneeSession(SQLModel, table=True):
     reinitialisations: int | None = None
     # the pipeline's notes on the sensors, one per line: "magnetometers: ..." (pipeline.mag_frame's
     # decision), "gyro offsets: ..." (pipeline.gyro_offset), "timestamps: ..." (sample times rebuilt
-    # from the stamps); NULL when it had none, or before it ended
+    # from the stamps), "gyro range: ..." (pipeline.gyro_saturation); NULL when it had none, or
+    # before it ended
     sensor_notes: str | None = Field(default=None, sa_type=Text)
 
 
@@ -369,7 +370,7 @@ class SessionPublic(BaseModel):
     sensor_notes: str | None = PydField(
         default=None,
         description="Once ended: the pipeline's notes on the sensors, one per line ('magnetometers: ...',"
-        " 'gyro offsets: ...'); null when it had none.",
+        " 'gyro offsets: ...', 'timestamps: ...', 'gyro range: ...'); null when it had none.",
     )
     live: dict[str, Any] | None = PydField(
         default=None, description="While running: the latest frame's values and the source counters."
