@@ -405,7 +405,8 @@ class KneePipeline:
         read = (np.array(sample.gyr1, dtype=np.float64), np.array(sample.gyr2, dtype=np.float64))
         sat = (self._sat[0].observe(read[0])[0], self._sat[1].observe(read[1])[0])
         saturated = bool(sat[0].any() or sat[1].any())
-        gyr = self._rebuilt(read, sat, dt) if saturated else read
+        rebuilt = self._rebuilt(read, sat, dt) if saturated else None
+        gyr = read if rebuilt is None else rebuilt
         bridged = list(gyr)
         period = self._known_period()
         if lost_samples(dt, period, MAX_GAP_S):  # checked first: this is the per-sample hot path
@@ -598,22 +599,22 @@ class KneePipeline:
 
     def _rebuilt(
         self, read: tuple[FloatArray, FloatArray], sat: tuple[BoolArray, BoolArray], dt: float
-    ) -> tuple[FloatArray, FloatArray]:
+    ) -> tuple[FloatArray, FloatArray] | None:
         """A row's gyroscope readings (2 × (3,) rad/s) with their saturated components ``sat``
         rebuilt from the hinge (``pipeline.gyro_saturation.hinge_rates``) once the axis has
-        converged, from the state the previous row left; the readings as they are before that, after
-        a gap (dt s beyond MAX_GAP_S: the filters restart) or where the hinge cannot say."""
+        converged, from the state the previous row left; None (the readings stay as they are)
+        before that, after a gap (dt s beyond MAX_GAP_S: the filters restart) or where the hinge
+        cannot say."""
         o = self._last_out
         if self._n == 0 or dt > MAX_GAP_S or o[O_CONVERGED] == 0.0 or not math.isfinite(o[O_DELTA]):
-            return read
+            return None
         rates = hinge_rates(
             read[0], read[1], self._filters[0].bias, self._filters[1].bias, sat[0], sat[1],
             to_matrix(self._last_q[0]), to_matrix(self._last_q[1]), math.radians(o[O_DELTA]),
             o[O_J2 : O_J2 + 3], dt,
         )  # fmt: skip
-        if rates is None:
-            return read
-        self._rebuilt_rows += 1
+        if rates is not None:
+            self._rebuilt_rows += 1
         return rates
 
     def _known_period(self) -> float:
@@ -654,7 +655,7 @@ class KneePipeline:
 
         g (N, 3) rad/s are the sampled rates, gi (2 × (N, 3)) the ones the orientation filters
         integrated (bridged over lost samples), both minus the filters' bias estimates; sat (N,)
-        1.0 on rows with a saturated gyroscope reading.
+        1.0 on rows with a saturated gyroscope reading (the axis filter learns nothing from them).
         """
         ax = self._ax
         out = np.empty((t.shape[0], N_OUT))
@@ -790,7 +791,8 @@ class KneePipeline:
                     )
                 row = rec.slice(k, k + 1)
                 g = self._rebuilt((row.gyr1[0], row.gyr2[0]), (sat[0][k], sat[1][k]), float(dt[k]))
-                row = replace(row, gyr1=g[0][None], gyr2=g[1][None])
+                if g is not None:
+                    row = replace(row, gyr1=g[0][None], gyr2=g[1][None])
                 parts.append(self._integrate(row, t[k : k + 1], dt[k : k + 1], np.ones(1)))
                 start = k + 1
             if start < n:
@@ -802,7 +804,8 @@ class KneePipeline:
 
     def _integrate(self, rec: Recording, t: FloatArray, dt: FloatArray, sat: FloatArray) -> Result:
         """The filters and the compiled stages over rows with no gap inside (t, dt (N,) s; sat (N,)
-        1.0 on rows with a saturated reading, whose rates are already rebuilt)."""
+        1.0 on rows with a saturated gyroscope reading, whose rates in ``rec`` are rebuilt where
+        the hinge could)."""
         n = len(rec)
         dt_o = np.minimum(dt, MAX_GAP_S)
         period = self._known_period()
