@@ -9,13 +9,15 @@ off after 10 s instead of 0.2-0.4°; with the rebuild below, 0.3-0.5° (BENCHMAR
 Where the flesh moves the sensor off the hinge (soft tissue), the hinge's rate is off by the
 wobble's, amplified where the axis lies along a saturated gyroscope axis: 2-14° there, from 4-36°.
 
-:class:`SaturationDetector` finds such readings causally, per gyroscope axis and sign: a reading that
-repeats the previous one exactly, at the largest magnitude that axis and sign have seen and at least
+:class:`SaturationDetector` finds such readings causally, per gyroscope axis and sign: a reading
+equal to the two before it, at the largest magnitude that axis and sign have seen and at least
 MIN_LIMIT_RAD_S (the smallest common range is ±125°/s = 2.18 rad/s), sets the limit; from then on
 every reading within LIMIT_TOL of it is saturated, until one beyond it shows there was no limit
-there. (A real rate at its peak changes by far more than a count of the ADC from one sample to the
-next; a duplicated row or a rig turning at a constant rate is harmless: the hinge's rate for it is
-the reading's.) The detector sees the raw rows, the same online and in batch.
+there. Two equal readings are not enough: at its peak a rate is flat, and two samples either side
+of it can read the same count (the real hinge did once, trial 2, at 167°/s of a 2000°/s range);
+three at the peak need the rate to stand still within a count for two sample periods. A duplicated
+row or a rig turning at a constant rate is harmless: the hinge's rate for it is the reading's. The
+detector sees the raw rows, the same online and in batch.
 
 :func:`hinge_rates` rebuilds the saturated components from the hinge: the shank's rate is the
 thigh's plus the flexion rate along the axis, g2 = A g1 + θ̇ j2 with A = R2ᵀ Rz(δ)ᵀ R1 (sensor 1 →
@@ -53,7 +55,7 @@ def _scan(
 ) -> None:  # fmt: skip
     """out (N, 3) := saturated readings of g (N, 3); peak, limit, found (2, 3) per sign (row 0: +,
     1: −) and axis: the largest magnitude seen, the limit (NaN while none is known), the largest
-    limit ever set (0: none); prev (3,) the previous reading (NaN: none)."""
+    limit ever set (0: none); prev (2, 3) the previous reading and the one before it (NaN: none)."""
     for k in range(g.shape[0]):
         for a in range(3):
             v = g[k, a]
@@ -66,13 +68,20 @@ def _scan(
                     limit[s, a] = math.nan  # a reading beyond it: no limit there
                 elif m >= lim * (1.0 - LIMIT_TOL):
                     sat = True
-            if limit[s, a] != limit[s, a] and v == prev[a] and m >= MIN_LIMIT_RAD_S and m >= peak[s, a]:
+            if (
+                limit[s, a] != limit[s, a]
+                and v == prev[0, a]
+                and v == prev[1, a]
+                and m >= MIN_LIMIT_RAD_S
+                and m >= peak[s, a]
+            ):
                 limit[s, a] = m
                 found[s, a] = max(found[s, a], m)
                 sat = True
             if m > peak[s, a]:
                 peak[s, a] = m
-            prev[a] = v
+            prev[1, a] = prev[0, a]
+            prev[0, a] = v
             out[k, a] = sat
 
 
@@ -83,7 +92,7 @@ class SaturationDetector:
         self._peak = np.zeros((2, 3))
         self._limit = np.full((2, 3), math.nan)
         self._found = np.zeros((2, 3))
-        self._prev = np.full(3, math.nan)
+        self._prev = np.full((2, 3), math.nan)
         #: rows seen and rows with a saturated reading
         self.rows = 0
         self.saturated_rows = 0

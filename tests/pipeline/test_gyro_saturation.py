@@ -34,7 +34,7 @@ def swings(n: int, peak_dps: float, rng: np.random.Generator) -> np.ndarray:
     return g + rng.normal(0.0, 0.01, (n, 3))
 
 
-def test_readings_at_the_limit_are_found_after_the_first_repeat_and_no_others() -> None:
+def test_readings_at_the_limit_are_found_after_the_first_two_repeats_and_no_others() -> None:
     true = swings(500, 400.0, np.random.default_rng(0))
     read = int16_gyro(true, 250.0)
     # at the limit, or within the detector's tolerance of it (LIMIT_TOL = 1e-3: 33 counts)
@@ -42,7 +42,7 @@ def test_readings_at_the_limit_are_found_after_the_first_repeat_and_no_others() 
     det = SaturationDetector()
     found = det.observe(read)
     assert not (found & ~clipped).any()  # no false positives
-    # each axis and sign misses only its first run's readings up to the first repeat at the limit
+    # each axis and sign misses only its first run's readings up to the second repeat at the limit
     runs = {(a, bool(read[k, a] > 0)) for k, a in zip(*np.nonzero(clipped), strict=True)}
     assert len(runs) == 2  # the 400°/s axis both ways; the others stay within the range
     assert clipped.sum() > 100
@@ -74,12 +74,22 @@ def test_unsaturated_readings_are_never_flagged() -> None:
 
 def test_a_reading_beyond_a_limit_clears_it() -> None:
     det = SaturationDetector()
-    g = np.zeros((6, 3))
-    g[:, 0] = [3.0, 3.0, 3.0, 3.2, 3.0, 3.0]  # a plateau, then a reading beyond it: no limit
-    assert det.observe(g)[:, 0].tolist() == [False, True, True, False, False, False]
-    g = np.zeros((2, 3))
-    g[:, 0] = [3.2, 3.2]  # the new peak repeats: the limit is there
-    assert det.observe(g)[:, 0].tolist() == [False, True]
+    g = np.zeros((7, 3))
+    g[:, 0] = [3.0, 3.0, 3.0, 3.0, 3.2, 3.0, 3.0]  # a plateau, then a reading beyond it: no limit
+    assert det.observe(g)[:, 0].tolist() == [False, False, True, True, False, False, False]
+    g = np.zeros((3, 3))
+    g[:, 0] = [3.2, 3.2, 3.2]  # the new peak repeats twice: the limit is there
+    assert det.observe(g)[:, 0].tolist() == [False, False, True]
+    assert det.limit_rad_s == 3.2
+
+
+def test_a_peak_read_twice_is_no_limit() -> None:
+    # the rate is flat at its peak: two samples either side of it can read the same count
+    g = np.zeros((5, 3))
+    g[:, 1] = [2.80, 2.9075, 2.9075, 2.85, 2.70]
+    det = SaturationDetector()
+    assert not det.observe(g).any()
+    assert math.isnan(det.limit_rad_s)
 
 
 def _hinge(rng: np.random.Generator) -> tuple[np.ndarray, ...]:
