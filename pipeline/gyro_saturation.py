@@ -47,6 +47,12 @@ LIMIT_TOL = 1e-3
 #: the saturated components the others say too little about the flexion rate
 MIN_CONDITION = 0.05
 
+#: no rebuild within this long (s) after a saturated row the hinge could not rebuild (after the axis
+#: has converged): that row's lost rotation is in the orientations a rebuild would start from, and
+#: the orientation filters take seconds to mend it (VQF's accelerometer time constant is 3 s).
+#: Real hinge read at ±200°/s, trial 1: 12.0° without this wait, 10.7° with it (as read: 10.7°)
+TRUST_AFTER_S = 3.0
+
 
 @nb.njit(cache=True)
 def _scan(

@@ -35,7 +35,7 @@ from pipeline.axis.filter_state import (
 )
 from pipeline.axis.particle_filter import initialise
 from pipeline.gyro_offset import WIDE_LIMIT_DEG_S, StillSecondOffsets
-from pipeline.gyro_saturation import SaturationDetector, hinge_rates
+from pipeline.gyro_saturation import TRUST_AFTER_S, SaturationDetector, hinge_rates
 from pipeline.jitter_clock import ClockTest, JitterClock, stamps_scatter_about_a_clock
 from pipeline.kernel import (
     N_OUT,
@@ -382,6 +382,7 @@ class KneePipeline:
         # each gyroscope's readings at its range limit, and the rows whose rates the hinge rebuilt
         self._sat = (SaturationDetector(), SaturationDetector())
         self._rebuilt_rows = 0
+        self._unrebuildable_t = -math.inf
 
     # --- the online API ---------------------------------------------------------------------------
     def update(self, sample: Sample) -> Frame:
@@ -405,7 +406,7 @@ class KneePipeline:
         read = (np.array(sample.gyr1, dtype=np.float64), np.array(sample.gyr2, dtype=np.float64))
         sat = (self._sat[0].observe(read[0])[0], self._sat[1].observe(read[1])[0])
         saturated = bool(sat[0].any() or sat[1].any())
-        rebuilt = self._rebuilt(read, sat, dt) if saturated else None
+        rebuilt = self._rebuilt(read, sat, t, dt) if saturated else None
         gyr = read if rebuilt is None else rebuilt
         bridged = list(gyr)
         period = self._known_period()
@@ -598,13 +599,14 @@ class KneePipeline:
             self._filters[k].widen_bias(off.mean[k], WIDE_LIMIT_DEG_S)
 
     def _rebuilt(
-        self, read: tuple[FloatArray, FloatArray], sat: tuple[BoolArray, BoolArray], dt: float
+        self, read: tuple[FloatArray, FloatArray], sat: tuple[BoolArray, BoolArray], t: float, dt: float
     ) -> tuple[FloatArray, FloatArray] | None:
         """A row's gyroscope readings (2 × (3,) rad/s) with their saturated components ``sat``
         rebuilt from the hinge (``pipeline.gyro_saturation.hinge_rates``) once the axis has
-        converged, from the state the previous row left; None (the readings stay as they are)
-        before that, after a gap (dt s beyond MAX_GAP_S: the filters restart) or where the hinge
-        cannot say."""
+        converged, from the state the previous row left (the row's integration time t s, dt s
+        since the previous one); None (the readings stay as they are) before that, after a gap
+        (dt beyond MAX_GAP_S: the filters restart), where the hinge cannot say, and for
+        TRUST_AFTER_S after a row where it could not."""
         o = self._last_out
         if self._n == 0 or dt > MAX_GAP_S or o[O_CONVERGED] == 0.0 or not math.isfinite(o[O_DELTA]):
             return None
@@ -613,8 +615,12 @@ class KneePipeline:
             to_matrix(self._last_q[0]), to_matrix(self._last_q[1]), math.radians(o[O_DELTA]),
             o[O_J2 : O_J2 + 3], dt,
         )  # fmt: skip
-        if rates is not None:
-            self._rebuilt_rows += 1
+        if rates is None:
+            self._unrebuildable_t = t
+            return None
+        if t - self._unrebuildable_t < TRUST_AFTER_S:
+            return None
+        self._rebuilt_rows += 1
         return rates
 
     def _known_period(self) -> float:
@@ -790,7 +796,8 @@ class KneePipeline:
                         self._integrate(rec.slice(start, k), t[start:k], dt[start:k], np.zeros(k - start))
                     )
                 row = rec.slice(k, k + 1)
-                g = self._rebuilt((row.gyr1[0], row.gyr2[0]), (sat[0][k], sat[1][k]), float(dt[k]))
+                tk, dk = float(t[k]), float(dt[k])
+                g = self._rebuilt((row.gyr1[0], row.gyr2[0]), (sat[0][k], sat[1][k]), tk, dk)
                 if g is not None:
                     row = replace(row, gyr1=g[0][None], gyr2=g[1][None])
                 parts.append(self._integrate(row, t[k : k + 1], dt[k : k + 1], np.ones(1)))
