@@ -21,9 +21,12 @@ detector sees the raw rows, the same online and in batch.
 
 :func:`hinge_rates` rebuilds the saturated components from the hinge: the shank's rate is the
 thigh's plus the flexion rate along the axis, g2 = A g1 + θ̇ j2 with A = R2ᵀ Rz(δ)ᵀ R1 (sensor 1 →
-sensor 2 at the interval's midpoint). With up to two components of the six saturated, the other
-equations give θ̇ and the saturated ones by least squares. Each rebuilt component keeps the sign of
-its reading and at least its magnitude (the true rate is beyond the limit).
+sensor 2 at the interval's midpoint). With one or two components of one sensor saturated, the
+other equations give θ̇ and the saturated ones by least squares. Each rebuilt component keeps the
+sign of its reading and at least its magnitude (the true rate is beyond the limit). Where both
+sensors saturate at once (the whole leg swung fast, as the real hinge rig was), the row stays as
+read: A then comes from two orientations losing rotation together, and the real hinge read at
+±150°/s lost 8.2 → 22.3° (trial 5) to such rows rebuilt just after the axis converged.
 """
 
 from __future__ import annotations
@@ -50,7 +53,7 @@ MIN_CONDITION = 0.05
 #: no rebuild within this long (s) after a saturated row the hinge could not rebuild (after the axis
 #: has converged): that row's lost rotation is in the orientations a rebuild would start from, and
 #: the orientation filters take seconds to mend it (VQF's accelerometer time constant is 3 s).
-#: Real hinge read at ±200°/s, trial 1: 12.0° without this wait, 10.7° with it (as read: 10.7°)
+#: Real hinge read at ±150°/s, trial 1: 30.6° without this wait, 20.3° with it (as read: 20.6°)
 TRUST_AFTER_S = 3.0
 
 
@@ -144,11 +147,11 @@ def hinge_rates(
         delta_rad: the angle stage's heading correction δ (Rz(δ) R2 shares R1's heading).
         j2: (3,) the knee axis in sensor 2's frame, signed so that R1 j1 ≈ Rz(δ) R2 j2.
         dt: the interval the rates cover (s).
-    Returns None when the equations cannot give them (three or more components saturated, or the
-    axis almost along the saturated ones).
+    Returns None when the equations cannot give them (components of both sensors saturated, or
+    three, or the axis almost along the saturated ones).
     """
     i1, i2 = np.flatnonzero(sat1), np.flatnonzero(sat2)
-    if i1.size + i2.size > 2:
+    if i1.size + i2.size > 2 or (i1.size and i2.size):
         return None
     h1, h2 = g1 - b1, g2 - b2
     # the orientations at the interval's midpoint, turned by the readings (saturated ones too:

@@ -89,13 +89,14 @@ def run_block(
     out: FloatArray,
 ) -> None:  # fmt: skip
     """Process samples t (n,) s; g, a (n, 3) rad/s, m/s² in sensor frames; q (n, 4) q_earth_sensor;
-    mag (n,) 1.0 where both sensors delivered a magnetometer sample; sat (n,) 1.0 where a gyroscope
-    reading was saturated (``pipeline.gyro_saturation``): the axis filter learns nothing from the
-    row, whose rates are either clipped or were made to fit the current axis; they still feed the
-    angle stage. gi (n, 3) rad/s are the rates
-    the orientation filters integrated over each row's interval: g, except over an interval that
-    lost samples (``pipeline.timebase.bridge_lost_samples``); the angle stage's gyro fusion
-    integrates them.
+    mag (n,) 1.0 where both sensors delivered a magnetometer sample; sat (n,) 1.0 where saturated
+    gyroscope readings were rebuilt from the hinge (``pipeline.gyro_saturation``): the axis filter
+    learns nothing from the row, whose rates were made to fit the current axis; they still feed the
+    angle stage. (Saturated rows left as read still count: where the clipped component lies along
+    the axis, as in the usual strap placement, it drops out of the constraints' cross products.)
+    gi (n, 3) rad/s are the rates the orientation filters integrated over each row's interval: g,
+    except over an interval that lost samples (``pipeline.timebase.bridge_lost_samples``); the
+    angle stage's gyro fusion integrates them.
 
     Writes out (n, N_OUT), see the O_* columns.
     """

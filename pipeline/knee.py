@@ -455,7 +455,7 @@ class KneePipeline:
             q1.reshape(1, 4),
             q2.reshape(1, 4),
             np.array([1.0 if mag1 is not None and mag2 is not None else 0.0]),
-            np.array([1.0 if saturated else 0.0]),
+            np.array([0.0 if rebuilt is None else 1.0]),
         )
         self._prev_t = t
         self._prev_stamp = sample.t
@@ -661,7 +661,7 @@ class KneePipeline:
 
         g (N, 3) rad/s are the sampled rates, gi (2 × (N, 3)) the ones the orientation filters
         integrated (bridged over lost samples), both minus the filters' bias estimates; sat (N,)
-        1.0 on rows with a saturated gyroscope reading (the axis filter learns nothing from them).
+        1.0 on rows whose rates the hinge rebuilt (the axis filter learns nothing from them).
         """
         ax = self._ax
         out = np.empty((t.shape[0], N_OUT))
@@ -800,7 +800,8 @@ class KneePipeline:
                 g = self._rebuilt((row.gyr1[0], row.gyr2[0]), (sat[0][k], sat[1][k]), tk, dk)
                 if g is not None:
                     row = replace(row, gyr1=g[0][None], gyr2=g[1][None])
-                parts.append(self._integrate(row, t[k : k + 1], dt[k : k + 1], np.ones(1)))
+                flag = np.zeros(1) if g is None else np.ones(1)
+                parts.append(self._integrate(row, t[k : k + 1], dt[k : k + 1], flag))
                 start = k + 1
             if start < n:
                 parts.append(self._integrate(rec.slice(start, n), t[start:], dt[start:], np.zeros(n - start)))
@@ -811,8 +812,7 @@ class KneePipeline:
 
     def _integrate(self, rec: Recording, t: FloatArray, dt: FloatArray, sat: FloatArray) -> Result:
         """The filters and the compiled stages over rows with no gap inside (t, dt (N,) s; sat (N,)
-        1.0 on rows with a saturated gyroscope reading, whose rates in ``rec`` are rebuilt where
-        the hinge could)."""
+        1.0 on rows whose rates the hinge rebuilt, already in ``rec``)."""
         n = len(rec)
         dt_o = np.minimum(dt, MAX_GAP_S)
         period = self._known_period()

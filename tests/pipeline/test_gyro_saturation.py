@@ -124,23 +124,28 @@ def test_the_hinge_rebuilds_saturated_components(seed: int) -> None:
     assert out is not None
     np.testing.assert_allclose(out[1], w2, atol=1e-9)
     np.testing.assert_array_equal(out[0], w1)
-    # one of each sensor's: exact wherever the equations are well conditioned (the axis not too
+    # two of the shank's: exact wherever the equations are well conditioned (the axis not too
     # close to the plane of the two saturated directions), and so for most choices
     rebuilt = 0
     for k in range(3):
-        sat1 = no.copy()
-        sat1[k] = True
-        read1 = w1.copy()
-        read1[k] *= 0.5
-        out = hinge_rates(read1, read2, b, b, sat1, sat2, r1, r2, 0.0, j2, dt=0.0)
+        if k == i:
+            continue
+        two = sat2.copy()
+        two[k] = True
+        read = read2.copy()
+        read[k] *= 0.5
+        out = hinge_rates(w1, read, b, b, no, two, r1, r2, 0.0, j2, dt=0.0)
         if out is not None:
-            np.testing.assert_allclose(out[0], w1, atol=1e-9)
             np.testing.assert_allclose(out[1], w2, atol=1e-9)
             rebuilt += 1
-    assert rebuilt >= 2
+    assert rebuilt >= 1
+    # components of both sensors at once stay as read (both orientations lose rotation then)
+    one1 = no.copy()
+    one1[0] = True
+    assert hinge_rates(w1, read2, b, b, one1, sat2, r1, r2, 0.0, j2, dt=0.0) is None
     # three are more than the equations can give
-    sat1[(k + 1) % 3] = True
-    assert hinge_rates(read1, read2, b, b, sat1, sat2, r1, r2, 0.0, j2, dt=0.0) is None
+    three = np.ones(3, dtype=bool)
+    assert hinge_rates(w1, read2, b, b, no, three, r1, r2, 0.0, j2, dt=0.0) is None
 
 
 def test_a_rebuilt_rate_never_falls_below_the_reading() -> None:
