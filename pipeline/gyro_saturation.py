@@ -57,68 +57,76 @@ MIN_CONDITION = 0.05
 TRUST_AFTER_S = 3.0
 
 
+#: rows of the detector's state (8, 3), per axis: the largest magnitude seen (+, −), the limit
+#: (+, −; NaN while none is known), the largest limit ever set (+, −; 0: none), the previous reading
+#: and the one before it (NaN: none)
+_PEAK, _LIMIT, _FOUND, _PREV = 0, 2, 4, 6
+
+
 @nb.njit(cache=True)
-def _scan(
-    g: FloatArray, peak: FloatArray, limit: FloatArray, found: FloatArray, prev: FloatArray,
-    out: NDArray[np.bool_],
-) -> None:  # fmt: skip
-    """out (N, 3) := saturated readings of g (N, 3); peak, limit, found (2, 3) per sign (row 0: +,
-    1: −) and axis: the largest magnitude seen, the limit (NaN while none is known), the largest
-    limit ever set (0: none); prev (2, 3) the previous reading and the one before it (NaN: none)."""
+def _scan(g: FloatArray, st: FloatArray, out: NDArray[np.bool_]) -> int:
+    """out (N, 3) := saturated readings of g (N, 3) rad/s, updating the state st (8, 3) (rows
+    _PEAK ...); returns the number of rows with a saturated reading."""
+    rows = 0
     for k in range(g.shape[0]):
+        hit = False
         for a in range(3):
             v = g[k, a]
             s = 0 if v >= 0.0 else 1
             m = abs(v)
             sat = False
-            lim = limit[s, a]
+            lim = st[_LIMIT + s, a]
             if lim == lim:
                 if m > lim * (1.0 + LIMIT_TOL):
-                    limit[s, a] = math.nan  # a reading beyond it: no limit there
+                    st[_LIMIT + s, a] = math.nan  # a reading beyond it: no limit there
                 elif m >= lim * (1.0 - LIMIT_TOL):
                     sat = True
             if (
-                limit[s, a] != limit[s, a]
-                and v == prev[0, a]
-                and v == prev[1, a]
+                st[_LIMIT + s, a] != st[_LIMIT + s, a]
+                and v == st[_PREV, a]
+                and v == st[_PREV + 1, a]
                 and m >= MIN_LIMIT_RAD_S
-                and m >= peak[s, a]
+                and m >= st[_PEAK + s, a]
             ):
-                limit[s, a] = m
-                found[s, a] = max(found[s, a], m)
+                st[_LIMIT + s, a] = m
+                st[_FOUND + s, a] = max(st[_FOUND + s, a], m)
                 sat = True
-            if m > peak[s, a]:
-                peak[s, a] = m
-            prev[1, a] = prev[0, a]
-            prev[0, a] = v
+            if m > st[_PEAK + s, a]:
+                st[_PEAK + s, a] = m
+            st[_PREV + 1, a] = st[_PREV, a]
+            st[_PREV, a] = v
             out[k, a] = sat
+            hit = hit or sat
+        if hit:
+            rows += 1
+    return rows
 
 
 class SaturationDetector:
     """Saturated readings of one gyroscope, found causally (see the module docstring)."""
 
     def __init__(self) -> None:
-        self._peak = np.zeros((2, 3))
-        self._limit = np.full((2, 3), math.nan)
-        self._found = np.zeros((2, 3))
-        self._prev = np.full((2, 3), math.nan)
+        self._st = np.zeros((8, 3))
+        self._st[_LIMIT : _LIMIT + 2] = math.nan
+        self._st[_PREV : _PREV + 2] = math.nan
         #: rows seen and rows with a saturated reading
         self.rows = 0
         self.saturated_rows = 0
 
     def observe(self, g: FloatArray) -> BoolArray:
         """(N, 3) bool: which readings of g (N, 3) rad/s, the next rows, are saturated."""
-        g = np.ascontiguousarray(g, dtype=np.float64).reshape(-1, 3)
+        if not (g.dtype == np.float64 and g.flags.c_contiguous):
+            g = np.ascontiguousarray(g, dtype=np.float64)
+        g = g.reshape(-1, 3)
         out = np.zeros(g.shape, dtype=np.bool_)
-        _scan(g, self._peak, self._limit, self._found, self._prev, out)
+        self.saturated_rows += _scan(g, self._st, out)
         self.rows += g.shape[0]
-        self.saturated_rows += int(out.any(axis=1).sum())
         return out
 
     @property
     def limit_rad_s(self) -> float:
         """The largest limit found so far (rad/s), NaN if none."""
-        top = float(self._found.max())
+        top = float(self._st[_FOUND : _FOUND + 2].max())
         return top if top > 0.0 else math.nan
 
 

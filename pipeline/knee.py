@@ -79,6 +79,8 @@ from pipeline.zero_pose import apply_zero_request
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
+#: the kernel's ``sat`` column for one row (read only)
+_NOT_REBUILT, _REBUILT = np.zeros(1), np.ones(1)
 
 #: a magnetometer was found out of its gyroscope's frame on this sample: both are ignored from here
 #: on (``pipeline.mag_frame``; set outside the kernel, whose bits stop at 64)
@@ -404,9 +406,10 @@ class KneePipeline:
         if dt > MAX_GAP_S:
             self._restart_orientation()
         read = (np.array(sample.gyr1, dtype=np.float64), np.array(sample.gyr2, dtype=np.float64))
-        sat = (self._sat[0].observe(read[0])[0], self._sat[1].observe(read[1])[0])
-        saturated = bool(sat[0].any() or sat[1].any())
-        rebuilt = self._rebuilt(read, sat, t, dt) if saturated else None
+        d1, d2 = self._sat
+        before = d1.saturated_rows + d2.saturated_rows
+        sat = (d1.observe(read[0])[0], d2.observe(read[1])[0])
+        rebuilt = self._rebuilt(read, sat, t, dt) if d1.saturated_rows + d2.saturated_rows > before else None
         gyr = read if rebuilt is None else rebuilt
         bridged = list(gyr)
         period = self._known_period()
@@ -455,7 +458,7 @@ class KneePipeline:
             q1.reshape(1, 4),
             q2.reshape(1, 4),
             np.array([1.0 if mag1 is not None and mag2 is not None else 0.0]),
-            np.array([0.0 if rebuilt is None else 1.0]),
+            _NOT_REBUILT if rebuilt is None else _REBUILT,
         )
         self._prev_t = t
         self._prev_stamp = sample.t
