@@ -12,7 +12,7 @@ import numpy as np
 from fastapi.testclient import TestClient
 
 from app.core.config import Settings
-from pipeline.recording import read_csv_with_extra, write_csv
+from pipeline.recording import Recording, read_csv_with_extra, write_csv
 from tests.app.conftest import small_recording
 
 
@@ -169,19 +169,25 @@ def test_session_stores_the_pipelines_sensor_notes(client: TestClient) -> None:
     assert exported["sensor_notes"] == done["sensor_notes"]
 
 
+def _replayed_sensor_notes(client: TestClient, rec: Recording) -> list[str]:
+    """Upload ``rec`` as a CSV, wait for its replay to complete and return the ended session's
+    sensor notes, one per line."""
+    buf = io.StringIO()
+    write_csv(rec, buf)
+    r = client.post("/api/recordings", files={"file": ("walk.csv", buf.getvalue().encode())})
+    assert r.status_code == 201, r.text
+    done = _wait_status(client, r.json()["id"], {"completed", "failed"})
+    assert done["status"] == "completed", done["failure_reason"]
+    return str(done["sensor_notes"] or "").split("\n")
+
+
 def test_an_upload_with_scattered_stamps_says_its_times_were_rebuilt(client: TestClient) -> None:
     """A walk stamped within ±30 % of its 10 ms period (a bridge stamping each sample as it reads it):
     the replay rebuilds the sample times on the regular clock, and the ended session says so."""
     rec = small_recording(seconds=8.0, seed=0, exercise="walking")
     rng = np.random.default_rng(5)
     scattered = dataclasses.replace(rec, t=rec.t + rng.uniform(-0.3, 0.3, len(rec)) * 0.01)
-    buf = io.StringIO()
-    write_csv(scattered, buf)
-    r = client.post("/api/recordings", files={"file": ("walk.csv", buf.getvalue().encode())})
-    assert r.status_code == 201, r.text
-    done = _wait_status(client, r.json()["id"], {"completed", "failed"})
-    assert done["status"] == "completed", done["failure_reason"]
-    notes = (done["sensor_notes"] or "").split("\n")
+    notes = _replayed_sensor_notes(client, scattered)
     assert any(n.startswith("timestamps: scattered about a 100 Hz sample clock") for n in notes), notes
 
 
@@ -191,13 +197,7 @@ def test_an_upload_from_saturated_gyroscopes_says_so(client: TestClient) -> None
     rec = small_recording(seconds=8.0, seed=0, exercise="walking")
     lim = math.radians(250.0)
     clipped = dataclasses.replace(rec, gyr1=np.clip(rec.gyr1, -lim, lim), gyr2=np.clip(rec.gyr2, -lim, lim))
-    buf = io.StringIO()
-    write_csv(clipped, buf)
-    r = client.post("/api/recordings", files={"file": ("walk.csv", buf.getvalue().encode())})
-    assert r.status_code == 201, r.text
-    done = _wait_status(client, r.json()["id"], {"completed", "failed"})
-    assert done["status"] == "completed", done["failure_reason"]
-    notes = (done["sensor_notes"] or "").split("\n")
+    notes = _replayed_sensor_notes(client, clipped)
     assert any(n.startswith("gyro range: gyroscope 2 at ±250 deg/s on ") for n in notes), notes
 
 
