@@ -4,10 +4,13 @@ Many MEMS gyroscopes power up at ±250°/s (4.36 rad/s: MPU-6050/9250, ICM-20948
 the shank turns faster than that in ordinary walking (swing peaks of 300-450°/s). A saturated reading
 sticks at the limit while the segment turns on: every such sample loses rotation, a few degrees per
 stride, which the orientation filter integrates and its accelerometer correction mends only over
-seconds. Simulated walking read by ±250°/s gyroscopes (7-14 % of the shank's rows saturated) reads 2.6-38°
-off after 10 s instead of 0.2-0.4°; with the rebuild below, 0.3-0.5° (BENCHMARKS.md, session 21).
-Where the flesh moves the sensor off the hinge (soft tissue), the hinge's rate is off by the
-wobble's, amplified where the axis lies along a saturated gyroscope axis: 2-14° there, from 4-36°.
+seconds. Simulated walking read by ±250°/s gyroscopes (7-15 % of the shank's rows saturated) reads
+2.6-38° off after 10 s instead of 0.2-0.4°; with the rebuild below, 0.3-0.5° (BENCHMARKS.md,
+session 21). Where the flesh moves the sensor off the hinge (soft tissue), the hinge's rate is off
+by the wobble's, amplified where the axis lies near a saturated gyroscope axis: 2-14° there, from
+4-36°. Where a sensor axis lies along the knee axis (the usual strap placement) the saturated
+component is the flexion rate itself, which the hinge cannot give: nothing is rebuilt (45-54° off),
+and only a wider range helps.
 
 :class:`SaturationDetector` finds such readings causally, per gyroscope axis and sign: a reading
 equal to the two before it, at the largest magnitude that axis and sign have seen and at least
