@@ -85,6 +85,8 @@ _NOT_REBUILT, _REBUILT = np.zeros(1), np.ones(1)
 #: a magnetometer was found out of its gyroscope's frame on this sample: both are ignored from here
 #: on (``pipeline.mag_frame``; set outside the kernel, whose bits stop at 64)
 EV_MAGS_DROPPED = 128
+#: a gyroscope's first reading at its range limit (``pipeline.gyro_saturation``; online frames)
+EV_GYRO_SATURATED = 256
 #: event bits of a Frame, by name (see pipeline.axis.filter_state, pipeline.angle_state, pipeline.kernel)
 EVENT_NAMES: dict[int, str] = {
     1: "axis_reinitialised",
@@ -93,6 +95,7 @@ EVENT_NAMES: dict[int, str] = {
     32: "sign_or_branch_changed",
     64: "repetition",
     EV_MAGS_DROPPED: "magnetometers_dropped",
+    EV_GYRO_SATURATED: "gyroscope_saturated",
 }
 
 DEFAULT_RATE_HZ = 100.0
@@ -407,9 +410,10 @@ class KneePipeline:
             self._restart_orientation()
         read = (np.array(sample.gyr1, dtype=np.float64), np.array(sample.gyr2, dtype=np.float64))
         d1, d2 = self._sat
-        before = d1.saturated_rows + d2.saturated_rows
+        before = (d1.saturated_rows, d2.saturated_rows)
         sat = (d1.observe(read[0])[0], d2.observe(read[1])[0])
-        rebuilt = self._rebuilt(read, sat, t, dt) if d1.saturated_rows + d2.saturated_rows > before else None
+        saturated = d1.saturated_rows > before[0] or d2.saturated_rows > before[1]
+        rebuilt = self._rebuilt(read, sat, t, dt) if saturated else None
         gyr = read if rebuilt is None else rebuilt
         bridged = list(gyr)
         period = self._known_period()
@@ -473,6 +477,8 @@ class KneePipeline:
                 self._widen_gyro_bias()
         if check is not None and check.dropped and not was_dropped:
             out[0, O_EVENTS] = float(int(out[0, O_EVENTS]) | EV_MAGS_DROPPED)
+        if saturated and (before[0] == 0 < d1.saturated_rows or before[1] == 0 < d2.saturated_rows):
+            out[0, O_EVENTS] = float(int(out[0, O_EVENTS]) | EV_GYRO_SATURATED)  # each one's first
         return self._frame(out[0], q1, q2)
 
     def set_zero_pose(self) -> float:

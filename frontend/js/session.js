@@ -351,6 +351,7 @@ const EVENT_TEXT = {
   zero_pose_set: "zero pose set",
   axis_reinitialised: "knee axis re-initialised",
   magnetometers_dropped: "magnetometers ignored: their readings do not turn with the gyroscopes (see the summary)",
+  gyroscope_saturated: "a gyroscope reads at its range limit: set a wider range (see the summary)",
   source_lost: "SENSOR SIGNAL LOST",
   source_regained: "sensor signal back",
 };

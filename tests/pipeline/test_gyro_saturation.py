@@ -192,10 +192,16 @@ def test_online_equals_batch_on_a_saturated_recording(clipped_walk) -> None:  # 
     batch = process(rec, seed=3)
     chunked = process(rec, seed=3, chunk_size=97)
     pipe = pipeline_for(rec, seed=3)
-    online = np.array([pipe.update(rec.sample(k)).angle_deg for k in range(len(rec))])
+    frames = [pipe.update(rec.sample(k)) for k in range(len(rec))]
+    online = np.array([f.angle_deg for f in frames])
     np.testing.assert_array_equal(online, batch.angle_deg)
     np.testing.assert_array_equal(chunked.angle_deg, batch.angle_deg)
     assert pipe.summary().gyro_range == batch.summary.gyro_range
+    # the live event log hears of it once: the shank's gyroscope's first reading at its limit
+    flagged = [k for k, f in enumerate(frames) if "gyroscope_saturated" in f.events]
+    first = np.flatnonzero(SaturationDetector().observe(rec.gyr2).any(axis=1))
+    assert not SaturationDetector().observe(rec.gyr1).any()  # the thigh stays within the range
+    assert first.size and flagged == [int(first[0])]
 
 
 def test_an_unsaturated_recording_has_no_gyro_range_note() -> None:
