@@ -40,6 +40,8 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
+from pipeline.quaternion import conjugate, from_rotvec, multiply, rotz, to_matrix
+
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
@@ -133,20 +135,9 @@ class SaturationDetector:
         return top if top > 0.0 else math.nan
 
 
-def _rotation(w: FloatArray, dt: float) -> FloatArray:
-    """(3, 3) rotation by the rate w (3,) rad/s over dt s (Rodrigues)."""
-    angle = float(np.linalg.norm(w)) * dt
-    if angle < 1e-12:
-        return np.eye(3)
-    k = w / np.linalg.norm(w)
-    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    r: FloatArray = np.eye(3) + math.sin(angle) * kx + (1.0 - math.cos(angle)) * (kx @ kx)
-    return r
-
-
 def hinge_rates(
     g1: FloatArray, g2: FloatArray, b1: FloatArray, b2: FloatArray, sat1: BoolArray, sat2: BoolArray,
-    r1: FloatArray, r2: FloatArray, delta_rad: float, j2: FloatArray, dt: float,
+    q1: FloatArray, q2: FloatArray, delta_rad: float, j2: FloatArray, dt: float,
 ) -> tuple[FloatArray, FloatArray] | None:  # fmt: skip
     """Both gyroscopes' readings (3,) rad/s with the saturated components rebuilt from the hinge.
 
@@ -154,7 +145,7 @@ def hinge_rates(
         g1, g2: (3,) rad/s, the readings, sensor frames.
         b1, b2: (3,) rad/s, the filters' bias estimates (the hinge holds for the rates without them).
         sat1, sat2: (3,) bool, the saturated components.
-        r1, r2: (3, 3) q_earth_sensor of each sensor at the start of the interval.
+        q1, q2: (4,) wxyz q_earth_sensor of each sensor at the start of the interval.
         delta_rad: the angle stage's heading correction δ (Rz(δ) R2 shares R1's heading).
         j2: (3,) the knee axis in sensor 2's frame, signed so that R1 j1 ≈ Rz(δ) R2 j2.
         dt: the interval the rates cover (s).
@@ -167,11 +158,9 @@ def hinge_rates(
     h1, h2 = g1 - b1, g2 - b2
     # the orientations at the interval's midpoint, turned by the readings (saturated ones too:
     # half a sample's rotation)
-    m1 = r1 @ _rotation(h1, 0.5 * dt)
-    m2 = r2 @ _rotation(h2, 0.5 * dt)
-    c, s = math.cos(delta_rad), math.sin(delta_rad)
-    rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    a = m2.T @ rz.T @ m1  # sensor 1 -> sensor 2
+    m1 = multiply(q1, from_rotvec(0.5 * dt * h1))
+    m2 = multiply(rotz(delta_rad), multiply(q2, from_rotvec(0.5 * dt * h2)))
+    a = to_matrix(multiply(conjugate(m2), m1))  # sensor 1 -> sensor 2: (Rz(δ) R2)ᵀ R1
     k1, k2 = h1.copy(), h2.copy()
     k1[i1] = 0.0
     k2[i2] = 0.0

@@ -64,7 +64,6 @@ from pipeline.orientation import (
     VqfParams,
     make_orientation_filter,
 )
-from pipeline.quaternion import to_matrix
 from pipeline.recording import Recording, Sample
 from pipeline.rom import RomParams, new_rom_state
 from pipeline.timebase import (
@@ -621,7 +620,7 @@ class KneePipeline:
             return None
         rates = hinge_rates(
             read[0], read[1], self._filters[0].bias, self._filters[1].bias, sat[0], sat[1],
-            to_matrix(self._last_q[0]), to_matrix(self._last_q[1]), math.radians(o[O_DELTA]),
+            self._last_q[0], self._last_q[1], math.radians(o[O_DELTA]),
             o[O_J2 : O_J2 + 3], dt,
         )  # fmt: skip
         if rates is None:
@@ -809,7 +808,7 @@ class KneePipeline:
                 g = self._rebuilt((row.gyr1[0], row.gyr2[0]), (sat[0][k], sat[1][k]), tk, dk)
                 if g is not None:
                     row = replace(row, gyr1=g[0][None], gyr2=g[1][None])
-                flag = np.zeros(1) if g is None else np.ones(1)
+                flag = _NOT_REBUILT if g is None else _REBUILT
                 parts.append(self._integrate(row, t[k : k + 1], dt[k : k + 1], flag))
                 start = k + 1
             if start < n:

@@ -105,13 +105,14 @@ def _hinge(rng: np.random.Generator) -> tuple[np.ndarray, ...]:
     rate = rng.uniform(3.0, 8.0)
     a = (r2.inv() * r1).as_matrix()
     w2 = a @ w1 + rate * j2
-    return r1.as_matrix(), r2.as_matrix(), j2, w1, w2
+    wxyz = [3, 0, 1, 2]  # scipy's quaternions are xyzw
+    return r1.as_quat()[wxyz], r2.as_quat()[wxyz], j2, w1, w2
 
 
 @pytest.mark.parametrize("seed", range(5))
 def test_the_hinge_rebuilds_saturated_components(seed: int) -> None:
     rng = np.random.default_rng(seed)
-    r1, r2, j2, w1, w2 = _hinge(rng)
+    q1, q2, j2, w1, w2 = _hinge(rng)
     b = np.zeros(3)
     no = np.zeros(3, dtype=bool)
     # one saturated component of the shank's rate: read at half its magnitude
@@ -120,7 +121,7 @@ def test_the_hinge_rebuilds_saturated_components(seed: int) -> None:
     sat2[i] = True
     read2 = w2.copy()
     read2[i] *= 0.5
-    out = hinge_rates(w1, read2, b, b, no, sat2, r1, r2, 0.0, j2, dt=0.0)
+    out = hinge_rates(w1, read2, b, b, no, sat2, q1, q2, 0.0, j2, dt=0.0)
     assert out is not None
     np.testing.assert_allclose(out[1], w2, atol=1e-9)
     np.testing.assert_array_equal(out[0], w1)
@@ -134,7 +135,7 @@ def test_the_hinge_rebuilds_saturated_components(seed: int) -> None:
         two[k] = True
         read = read2.copy()
         read[k] *= 0.5
-        out = hinge_rates(w1, read, b, b, no, two, r1, r2, 0.0, j2, dt=0.0)
+        out = hinge_rates(w1, read, b, b, no, two, q1, q2, 0.0, j2, dt=0.0)
         if out is not None:
             np.testing.assert_allclose(out[1], w2, atol=1e-9)
             rebuilt += 1
@@ -142,22 +143,22 @@ def test_the_hinge_rebuilds_saturated_components(seed: int) -> None:
     # components of both sensors at once stay as read (both orientations lose rotation then)
     one1 = no.copy()
     one1[0] = True
-    assert hinge_rates(w1, read2, b, b, one1, sat2, r1, r2, 0.0, j2, dt=0.0) is None
+    assert hinge_rates(w1, read2, b, b, one1, sat2, q1, q2, 0.0, j2, dt=0.0) is None
     # three are more than the equations can give
     three = np.ones(3, dtype=bool)
-    assert hinge_rates(w1, read2, b, b, no, three, r1, r2, 0.0, j2, dt=0.0) is None
+    assert hinge_rates(w1, read2, b, b, no, three, q1, q2, 0.0, j2, dt=0.0) is None
 
 
 def test_a_rebuilt_rate_never_falls_below_the_reading() -> None:
     rng = np.random.default_rng(7)
-    r1, r2, j2, w1, w2 = _hinge(rng)
+    q1, q2, j2, w1, w2 = _hinge(rng)
     b = np.zeros(3)
     no = np.zeros(3, dtype=bool)
     sat2 = no.copy()
     sat2[0] = True
     read2 = w2.copy()
     read2[0] = 1.5 * w2[0]  # beyond what the hinge says: the true rate is at least the reading
-    out = hinge_rates(w1, read2, b, b, no, sat2, r1, r2, 0.0, j2, dt=0.0)
+    out = hinge_rates(w1, read2, b, b, no, sat2, q1, q2, 0.0, j2, dt=0.0)
     assert out is not None
     assert out[1][0] == read2[0]
 
