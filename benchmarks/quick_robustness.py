@@ -18,7 +18,8 @@ of that many µT to each sensor's readings (the field is 49 µT). ``gyro_bias_ra
 gyroscope axis a constant offset of std 2.9°/s (uncalibrated consumer gyroscopes; the simulator's
 default is 0.57°/s; ``pipeline.gyro_offset``). ``gyro_limit_dps`` reads both
 gyroscopes as 16-bit ones of that range (±250°/s: the MPU-9250's default; the shank's swing reaches
-437°/s in walking: ``pipeline.gyro_saturation``). ``heel_strike_g`` only
+437°/s in walking: ``pipeline.gyro_saturation``). ``off_axis_deg=15`` is
+a knee's screw-home rotation at its large end (15° at 90° flexion). ``heel_strike_g`` only
 acts in walking (the other exercises have no foot contacts: their row repeats the soft-tissue one).
 """
 
@@ -137,6 +138,8 @@ cases: list[dict[str, Any]] = [
     dict(gyro_limit_dps=250.0, live=True, magnetometer=False),
     dict(gyro_limit_dps=250.0, heel_strike_g=4.0, soft_tissue=True, off_axis_deg=3.0, magnetometer=False),
     dict(gyro_limit_dps=500.0, soft_tissue=True, off_axis_deg=3.0, magnetometer=False),
+    dict(soft_tissue=True, off_axis_deg=15.0),
+    dict(soft_tissue=True, off_axis_deg=15.0, magnetometer=False),
 ]
 ex: Any = sys.argv[1] if len(sys.argv) > 1 else "walking"
 for c in cases:

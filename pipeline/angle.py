@@ -64,6 +64,7 @@ from pipeline.angle_state import (
     A_HC_S,
     A_IMPLAUSIBLE_T,
     A_JF_ON,
+    A_LOCK_DELTA,
     A_LOCK_J1,
     A_LOCK_NEG,
     A_LOCK_POS,
@@ -125,6 +126,15 @@ WIN_MAX_WAIT_S = 15.0
 #: after re-convergence, the zero came back 6.3° off)
 WIN_DELTA_TOL = math.radians(1.0)
 FLEX_RELOCK_COS = math.cos(math.radians(20.0))  # the locked f belongs to the axis lines it was decided on
+#: ... and to the relative heading it was decided under: δ + branch·π more than this (rad) from the
+#: heading of the lock, which follows it with FLEX_LOCK_DELTA_TAU_S, decides f again. A δ that still
+#: relaxes onto a new axis moves eq. 3.9 with it: a seated extension with 15° of off-axis rotation
+#: (9D, seed 0) locked f 0.15 s after the axis jumped onto the right lines, while δ still lay 90°
+#: off, and δ then moved 89° in 0.5 s: the extension read mirrored for good (130° RMSE)
+FLEX_RELOCK_DELTA = math.radians(30.0)
+#: s, how slowly the lock's heading follows δ: a 6D heading drift of degrees per minute never
+#: decides f again, a heading that jumps does
+FLEX_LOCK_DELTA_TAU_S = 10.0
 
 
 @nb.njit(cache=True)
@@ -214,8 +224,15 @@ def angle_step(
     if st[A_FLEX_LOCKED] != 0.0 and st[A_FLEX_FROZEN] == 0.0:
         # f was decided for the axis lines of that time: follow a sign flip of both, decide again
         # when the estimate has moved to other lines (the cloud left a wrong mode it had settled in)
+        # or δ has jumped away from the heading it was decided under
         c1, c2 = axes_agreement(st, A_LOCK_J1, j1, j2s)
-        if abs(c1) < FLEX_RELOCK_COS or abs(c2) < FLEX_RELOCK_COS:
+        follow = min(1.0, dt / FLEX_LOCK_DELTA_TAU_S)
+        st[A_LOCK_DELTA] += follow * wrap_pi(st[A_DELTA_FULL] - st[A_LOCK_DELTA])
+        if (
+            abs(c1) < FLEX_RELOCK_COS
+            or abs(c2) < FLEX_RELOCK_COS
+            or abs(wrap_pi(st[A_DELTA_FULL] - st[A_LOCK_DELTA])) > FLEX_RELOCK_DELTA
+        ):
             restart_flexion_sign(st)
         elif c1 < 0.0 and c2 < 0.0:
             st[A_FLEX] = -st[A_FLEX]
@@ -245,6 +262,7 @@ def angle_step(
                 st[A_FLEX_LOCKED] = 1.0
                 f = 1.0 if st[A_LOCK_POS] >= st[A_LOCK_NEG] else -1.0
                 store_axes(st, A_LOCK_J1, j1, j2s)
+                st[A_LOCK_DELTA] = st[A_DELTA_FULL]
             if f != st[A_FLEX]:
                 st[A_FLEX] = f
                 events |= EV_BRANCH
@@ -275,6 +293,7 @@ def angle_step(
             # start from the held angle; the window below then matches the extended-knee minimum
             st[A_ANCHOR] = wrap_pi(st[A_ALPHA] - f * meas)
             store_axes(st, A_LOCK_J1, j1, j2s)  # the new mounting's axis lines carry f from here on
+            st[A_LOCK_DELTA] = st[A_DELTA_FULL]
             open_window(st)
     target = f * meas + st[A_ANCHOR]
     if st[A_ALPHA_INIT] != 0.0:

@@ -114,7 +114,8 @@ A_CK1 = A_WIN_PREV + 1  # 1 + the basis axis eq. 3.9's c was built from last sam
 A_CK2 = A_CK1 + 1  # ... sensor 2
 A_WIN_DELTA = A_CK2 + 1  # δ + branch·π (rad) when the window after a slip (re)started
 A_F_PRE = A_WIN_DELTA + 1  # f before the slip, with the axes of A_PRE_J1 (see angle_step)
-N_ASTATE = A_F_PRE + 1
+A_LOCK_DELTA = A_F_PRE + 1  # δ + branch·π (rad) that f was locked under, following δ slowly
+N_ASTATE = A_LOCK_DELTA + 1
 EV_JOINT = 10  # first joint-evidence column of the window rows
 
 

@@ -211,3 +211,36 @@ def test_after_a_slip_f_follows_the_kept_axis_back_onto_its_line() -> None:
         stage.st[state.A_T] += 0.01
         out = stage.step(0.0, converged=True, spread_deg=0.5, flex_deg=40.0 + 0.2 * min(k, 100))
     assert math.isclose(out, 60.0, abs_tol=1.0), out
+
+
+def _locked_stage() -> Stage:
+    """Flexed from 0° to 40° on a tight cloud at δ = 0: f is locked positive."""
+    stage = Stage()
+    for k in range(1, 101):
+        stage.st[state.A_T] += 0.01
+        stage.step(0.0, converged=True, spread_deg=0.5, flex_deg=0.4 * k)
+    assert stage.st[state.A_FLEX_LOCKED] == 1.0 and stage.st[state.A_FLEX] == 1.0
+    return stage
+
+
+def test_a_heading_that_jumps_after_the_lock_decides_f_again() -> None:
+    """f was locked under a δ that then jumps by 80° (δ relaxing onto an axis that had just jumped
+    moved 89° in 0.5 s in a seated extension with 15° of off-axis rotation, which then read mirrored
+    for good, 130° RMSE): the excursions f was decided on were measured in another geometry. Under
+    the new δ the flexed knee reads −29° in eq. 3.9; with f decided again the output is flexion,
+    with the old f it stayed at −29° (a knee 29° hyper-extended)."""
+    stage = _locked_stage()
+    for _ in range(200):
+        stage.st[state.A_T] += 0.01
+        out = stage.step(-80.0, converged=True, spread_deg=0.5, flex_deg=40.0)
+    assert stage.st[state.A_FLEX] == -1.0
+    assert math.isclose(out, 28.6, abs_tol=1.0), out
+
+
+def test_a_heading_that_drifts_keeps_the_locked_f() -> None:
+    """δ drifting 40° over 80 s (a 6D heading drift, 0.5°/s) never re-decides f."""
+    stage = _locked_stage()
+    for k in range(1, 8001):
+        stage.st[state.A_T] += 0.01
+        stage.step(0.005 * k, converged=True, spread_deg=0.5, flex_deg=40.0)
+    assert stage.st[state.A_FLEX_LOCKED] == 1.0 and stage.st[state.A_FLEX] == 1.0

@@ -380,6 +380,16 @@ def test_seated_extensions_with_one_magnetometer_turned_from_the_start(offset_de
         assert _rmse(result.angle_deg[late] - truth.angle_deg[late]) < 2.0, seed
 
 
+def test_seated_extensions_with_15_degrees_of_off_axis_rotation() -> None:
+    """Seated extensions with a screw-home rotation of 15° at 90° flexion, soft tissue, 9D: the
+    thigh is still, so its axis is found late, and the flexion sign locked 0.15 s after the axis
+    jumped onto the right lines, under a hinge heading still 90° off; the heading then moved 89°,
+    and the extensions read mirrored for good (seed 0, late RMSE 130° on 6fa41c1)."""
+    truth, result = _run(0, exercise="knee_extension", soft_tissue=True, off_axis_deg=15.0)
+    late = truth.t >= 10.0
+    assert _rmse(result.angle_deg[late] - truth.angle_deg[late]) < 4.0
+
+
 def test_walking_with_one_magnetometer_turned_150_degrees_from_the_start() -> None:
     """As above, in walking: the gyros' own fit of the magnetometers' heading offset lands on the other
     branch (about −30°, nearly planar motion), the relative-orientation fit does not (late RMSE
