@@ -12,7 +12,7 @@ Per sample, with Rₙ = q_earth_sensorₙ as matrices and the current axis estim
    a magnetometer δ ≈ 0 is the prior; where the gyros cannot tell (planar motion about a horizontal
    axis), the accelerometers' joint-centre fit decides (``pipeline.joint_center``; with a
    magnetometer, where it is decisive against that prior), and an
-   impossible angle (> 170°) on an undecided branch switches it. j2's sign s then follows from the
+   impossible angle (> 160°) on an undecided branch switches it. j2's sign s then follows from the
    3-D agreement of R1 j1 and Rz(δ) R2 j2.
 3. **Eq. 3.9**: α_m = signed angle between R1(j1 × c) and Rz(δ)R2(s j2 × c) about the joint axis;
    α = f·(α_m − α_m(zero pose)). The zero-pose term is re-evaluated with the current axis, so a
@@ -68,6 +68,7 @@ from pipeline.angle_state import (
     A_LOCK_J1,
     A_LOCK_NEG,
     A_LOCK_POS,
+    A_MAG_REFUTED,
     A_PRE_J1,
     A_PRE_MIN,
     A_RING,
@@ -361,6 +362,10 @@ def angle_step(
         st[A_IMPLAUSIBLE_T] += dt
         if st[A_IMPLAUSIBLE_T] >= cfg[K_IMPLAUSIBLE_HOLD]:
             st[A_IMPLAUSIBLE_T] = 0.0
+            if cur == (0 if abs(wrap_pi(st[A_DELTA])) <= 0.5 * math.pi else 1):
+                # the branch the magnetometers prefer (δ + branch·π ≈ 0) is the impossible one: their
+                # relative heading is about 180° off, and they must not take it back (see kernel)
+                st[A_MAG_REFUTED] = 1.0
             st[A_BRANCH] = float(1 - cur)
             st[A_DELTA_FULL] = st[A_DELTA] + st[A_BRANCH] * math.pi
             restart_flexion_sign(st)

@@ -115,7 +115,8 @@ A_CK2 = A_CK1 + 1  # ... sensor 2
 A_WIN_DELTA = A_CK2 + 1  # δ + branch·π (rad) when the window after a slip (re)started
 A_F_PRE = A_WIN_DELTA + 1  # f before the slip, with the axes of A_PRE_J1 (see angle_step)
 A_LOCK_DELTA = A_F_PRE + 1  # δ + branch·π (rad) that f was locked under, following δ slowly
-N_ASTATE = A_LOCK_DELTA + 1
+A_MAG_REFUTED = A_LOCK_DELTA + 1  # 1: the magnetometers' branch read an impossible angle (for good)
+N_ASTATE = A_MAG_REFUTED + 1
 EV_JOINT = 10  # first joint-evidence column of the window rows
 
 
@@ -175,8 +176,10 @@ class AngleParams:
     max_dt_s: float = MAX_GAP_S
     # planar motion about a horizontal axis without a magnetometer (seated extensions) leaves the
     # heading branch undecided by the gyros; the wrong branch reads ~180° − α for a thigh held
-    # horizontal. An angle beyond this for implausible_hold_s, with the branch undecided, switches it.
-    max_plausible_deg: float = 170.0
+    # horizontal. An angle beyond this for implausible_hold_s, with the branch undecided, switches it
+    # (a knee flexes to 160° at most, passively; 170° until session 22, where the wrong branch of a
+    # seated extension with soft tissue hovered about 170-172° for 1.7 s, resetting the hold)
+    max_plausible_deg: float = 160.0
     # without a magnetometer, when the gyros cannot tell the branches apart, the accelerometers'
     # joint-centre fit decides (pipeline.joint_center): the other branch's mean squared residual
     # must be below this share of the current one's and lower by at least this much (m²/s⁴)

@@ -17,6 +17,7 @@ from pipeline.angle_state import (
     A_ALPHA,
     A_BIAS,
     A_DELTA_FULL,
+    A_MAG_REFUTED,
     A_MAG_T,
     A_PREV_T,
     A_SIGN,
@@ -132,8 +133,14 @@ def run_block(
         fit_ok = relative_fit_settled(acfg, asc, rel)
         beats_flip = asc[S_ORI_FLIP] > acfg[C_ORI_BRANCH]  # ψ̂ beats ψ̂ + π decisively
         decisive_fit = fit_ok and beats_flip
-        refuted = (asc[S_MH_OBS] > acfg[C_MH_OBS_MIN] and abs(asc[S_MH_PSI]) > MAG_REFUTED_RAD) or (
-            fit_ok and abs(wrap_pi(asc[S_ORI_PSI])) > MAG_REFUTED_RAD
+        # So is a branch they prefer that read an impossible knee angle (A_MAG_REFUTED, angle_step):
+        # otherwise they take it back at the next scoring, and the angle stage switches again 0.5 s
+        # later (seated extensions, sensor 2's magnetometer in other axes until it is dropped:
+        # 173° for seconds at a time between switches, 90° RMSE after 10 s on seed 1)
+        refuted = (
+            (asc[S_MH_OBS] > acfg[C_MH_OBS_MIN] and abs(asc[S_MH_PSI]) > MAG_REFUTED_RAD)
+            or (fit_ok and abs(wrap_pi(asc[S_ORI_PSI])) > MAG_REFUTED_RAD)
+            or kst[A_MAG_REFUTED] != 0.0
         )
         mag_ok = mag_recent and not refuted
         axis_ok = (

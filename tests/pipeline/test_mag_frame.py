@@ -97,8 +97,9 @@ def test_a_simulated_magnetometer_in_its_frame_changes_nothing() -> None:
 
 
 def test_swapped_magnetometers_are_dropped_and_the_knee_reads_as_without_them() -> None:
-    """Seated knee extensions, both sensors' readings in AK8963 axes: with the check off t ≥ 10 s
-    read 106.7° (seed 0); dropped 1.4°, as without magnetometer (1.4°)."""
+    """Seated knee extensions, both sensors' readings in AK8963 axes: dropped 1.4° after 10 s (seed
+    0), as without magnetometer (1.4°). With the check off they read 106.7° until session 22; since
+    then the impossible angle they give refutes them too (1.5°)."""
     rec, t, truth = _sim("knee_extension", 0)
     swapped = dataclasses.replace(rec, mag1=rec.mag1 @ AK8963.T, mag2=rec.mag2 @ AK8963.T)
     six_d = dataclasses.replace(rec, mag1=None, mag2=None)
@@ -108,7 +109,17 @@ def test_swapped_magnetometers_are_dropped_and_the_knee_reads_as_without_them() 
     assert "inconsistent" in on.summary.magnetometer
     assert on.summary.magnetometer.endswith("magnetometers ignored")
     assert _late_rmse(on.angle_deg, t, truth) < _late_rmse(ref.angle_deg, t, truth) + 0.5
-    assert _late_rmse(off.angle_deg, t, truth) > 10.0
+    assert _late_rmse(off.angle_deg, t, truth) < _late_rmse(ref.angle_deg, t, truth) + 0.5
+
+
+def test_until_they_are_dropped_magnetometers_do_not_take_back_an_impossible_branch() -> None:
+    """Seated knee extensions, sensor 2's readings in AK8963 axes (dropped at 14.6 s on seed 1):
+    before that, each time an impossible angle switched the heading branch, the magnetometers'
+    preference for δ ≈ 0 took it back at the next scoring, and the extended knee read 170-177°
+    between switches (t ≥ 10 s RMSE 90.4° on 6fa41c1). Refuted once, they no longer pick it."""
+    rec, t, truth = _sim("knee_extension", 1)
+    swapped = dataclasses.replace(rec, mag2=rec.mag2 @ AK8963.T)
+    assert _late_rmse(process(swapped, seed=1).angle_deg, t, truth) < 3.0
 
 
 def test_online_and_batch_drop_the_magnetometers_on_the_same_sample() -> None:
@@ -136,7 +147,8 @@ def test_real_readings_with_a_constant_offset_are_dropped(broad: tuple[np.ndarra
 
 def test_a_constant_offset_is_dropped_and_the_knee_reads_as_without_magnetometers() -> None:
     """Seated knee extensions, both sensors' readings offset by 27-29 µT (49 µT field): with the check
-    off t ≥ 10 s read 91.1° (seed 0); dropped 1.5°, as without magnetometer (1.4°)."""
+    off t ≥ 10 s read 91.1° (seed 0; 28.2° since session 22); dropped 1.5°, as without magnetometer
+    (1.4°)."""
     rec, t, truth = _sim("knee_extension", 0)
     assert rec.mag1 is not None and rec.mag2 is not None
     offset = dataclasses.replace(
