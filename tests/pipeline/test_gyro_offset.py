@@ -15,6 +15,7 @@ from pipeline.orientation.aqua import AquaFilter
 from pipeline.orientation.vqf_filter import VqfFilter
 from pipeline.recording import Recording
 from pipeline.simulate import SimParams, simulate
+from tests.online_batch import check_online_equals_batch
 
 #: a gyroscope offset per sensor (rad/s): 4-5°/s on some axes, beyond VQF's 2°/s clip
 OFFSET = np.radians([[4.0, -2.5, 1.0], [-1.0, 3.0, -4.5]])
@@ -114,13 +115,8 @@ def test_seated_extensions_with_large_gyro_offsets_read_right(extension) -> None
 def test_online_equals_batch_with_a_widened_filter(extension) -> None:  # type: ignore[no-untyped-def]
     rec, _t, _truth = extension
     rec = rec.slice(0, 800)
-    batch = process(rec, seed=3)
-    chunked = process(rec, seed=3, chunk_size=61)
-    pipe = pipeline_for(rec, seed=3)
-    online = np.array([pipe.update(rec.sample(k)).angle_deg for k in range(len(rec))])
+    _, _, batch = check_online_equals_batch(rec, seed=3, chunk_size=61)
     assert batch.summary.gyro_offset != ""
-    np.testing.assert_array_equal(online, batch.angle_deg)
-    np.testing.assert_array_equal(chunked.angle_deg, batch.angle_deg)
 
 
 def test_offsets_within_the_filters_reach_change_nothing() -> None:

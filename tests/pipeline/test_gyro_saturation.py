@@ -12,9 +12,9 @@ from scipy.spatial.transform import Rotation
 
 from pipeline import process
 from pipeline.gyro_saturation import SaturationDetector, hinge_rates
-from pipeline.knee import pipeline_for
 from pipeline.recording import read_csv
 from pipeline.simulate import SimParams, simulate
+from tests.online_batch import check_online_equals_batch
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "dfjimu"
 
@@ -190,13 +190,7 @@ def test_walking_with_a_saturated_shank_gyroscope_keeps_the_angle(clipped_walk) 
 def test_online_equals_batch_on_a_saturated_recording(clipped_walk) -> None:  # type: ignore[no-untyped-def]
     _, rec = clipped_walk
     rec = rec.slice(0, 1500)
-    batch = process(rec, seed=3)
-    chunked = process(rec, seed=3, chunk_size=97)
-    pipe = pipeline_for(rec, seed=3)
-    frames = [pipe.update(rec.sample(k)) for k in range(len(rec))]
-    online = np.array([f.angle_deg for f in frames])
-    np.testing.assert_array_equal(online, batch.angle_deg)
-    np.testing.assert_array_equal(chunked.angle_deg, batch.angle_deg)
+    pipe, frames, batch = check_online_equals_batch(rec, seed=3, chunk_size=97)
     assert pipe.summary().gyro_range == batch.summary.gyro_range
     # the live event log hears of it once: the shank's gyroscope's first reading at its limit
     flagged = [k for k, f in enumerate(frames) if "gyroscope_saturated" in f.events]

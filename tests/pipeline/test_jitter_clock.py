@@ -8,7 +8,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from pipeline import KneePipeline, PipelineParams, pipeline_for, process
+from pipeline import KneePipeline, PipelineParams, process
 from pipeline.jitter_clock import (
     MAX_TEST_S,
     ClockTest,
@@ -19,6 +19,7 @@ from pipeline.jitter_clock import (
 from pipeline.knee import recording_params
 from pipeline.recording import Recording
 from pipeline.simulate import SimParams, Simulation, simulate
+from tests.online_batch import check_online_equals_batch
 
 T = 0.01
 
@@ -109,11 +110,8 @@ def test_online_equals_batch_on_scattered_stamps() -> None:
         0.2,
         2,
     )
-    batch = process(rec, seed=3)
-    pipe = pipeline_for(rec, seed=3)
+    pipe, _, _ = check_online_equals_batch(rec, seed=3)
     assert pipe.params.timestamps == "jittered"
-    online = np.array([pipe.update(rec.sample(k)).angle_deg for k in range(len(rec))])
-    np.testing.assert_array_equal(online, batch.angle_deg)
 
 
 def test_online_without_a_rate_finds_the_clock_as_the_evidence_comes() -> None:

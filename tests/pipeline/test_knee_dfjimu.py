@@ -7,8 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline import KneePipeline, PipelineParams, pipeline_for, process
+from pipeline import KneePipeline, PipelineParams, process
 from pipeline.recording import read_csv
+from tests.online_batch import check_online_equals_batch, run_online
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "dfjimu"
 REC = DATA / "data_1D_02.first20s.csv"
@@ -32,13 +33,7 @@ def _rmse_after_offset(est: np.ndarray, ref: np.ndarray) -> float:
 
 def test_online_equals_batch(recording) -> None:  # type: ignore[no-untyped-def]
     rec = recording.slice(0, 600)
-    batch = process(rec, seed=7)
-    chunked = process(rec, seed=7, chunk_size=97)
-    pipe = pipeline_for(rec, seed=7)
-    frames = [pipe.update(rec.sample(k)) for k in range(len(rec))]
-    online = np.array([f.angle_deg for f in frames])
-    np.testing.assert_array_equal(online, batch.angle_deg)
-    np.testing.assert_array_equal(chunked.angle_deg, batch.angle_deg)
+    _, frames, batch = check_online_equals_batch(rec, seed=7, chunk_size=97)
     np.testing.assert_array_equal(np.array([f.j1 for f in frames]), batch.j1)
     np.testing.assert_array_equal(np.array([f.axis_spread_deg for f in frames]), batch.axis_spread_deg)
 
@@ -118,7 +113,7 @@ def test_a_live_stream_that_does_not_say_its_rate_starts_as_well_as_the_file(rec
 def test_frames_and_summary(recording) -> None:  # type: ignore[no-untyped-def]
     rec = recording.slice(0, 700)
     pipe = KneePipeline(PipelineParams(rate_hz=rec.rate_hz), rng=np.random.default_rng(0))
-    frames = [pipe.update(rec.sample(k)) for k in range(len(rec))]
+    frames = run_online(pipe, rec)
     assert frames[0].events and "zero_pose_set" in frames[0].events
     assert any("axis_converged" in f.events for f in frames)
     cloud = pipe.particle_cloud(max_count=64)
@@ -160,10 +155,7 @@ def test_online_equals_batch_across_a_gap(recording) -> None:  # type: ignore[no
         t=recording.t[idx], gyr1=recording.gyr1[idx], acc1=recording.acc1[idx],
         gyr2=recording.gyr2[idx], acc2=recording.acc2[idx],
     )  # fmt: skip
-    batch = process(rec, seed=5)
-    pipe = pipeline_for(rec, seed=5)
-    online = np.array([pipe.update(rec.sample(k)).angle_deg for k in range(len(rec))])
-    np.testing.assert_array_equal(online, batch.angle_deg)
+    check_online_equals_batch(rec, seed=5)
 
 
 def test_angle_holds_at_rest_with_a_vertical_axis() -> None:

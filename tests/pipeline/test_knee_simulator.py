@@ -13,6 +13,7 @@ import pytest
 
 from pipeline import process
 from pipeline.simulate import SimParams, simulate
+from tests.online_batch import run_online
 
 
 def _axis_err_deg(j: np.ndarray, j_true: np.ndarray) -> np.ndarray:
@@ -101,7 +102,7 @@ def test_explicit_zero_pose_applies_at_once() -> None:
     sim = simulate(SimParams(exercise="squats", duration_s=30.0), np.random.default_rng(0))
     rec, truth = sim.recording, sim.truth
     pipe = KneePipeline(PipelineParams(rate_hz=100.0, auto_zero_pose=False), rng=np.random.default_rng(0))
-    frames = [pipe.update(rec.sample(k)) for k in range(len(rec))]
+    frames = run_online(pipe, rec)
     # a still, standing moment after convergence
     k = next(
         i for i in range(1500, len(rec)) if frames[i].still and frames[i].converged and truth.angle_deg[i] < 1

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from pipeline import PipelineParams, process
-from pipeline.knee import pipeline_for
 from pipeline.mag_frame import ALIGNED, INCONSISTENT, M_STATUS, UNDECIDED, MagFrameCheck
 from pipeline.recording import Recording
 from pipeline.sim.params import Exercise
 from pipeline.simulate import SimParams, simulate
+from tests.online_batch import check_online_equals_batch
 
 REPO = Path(__file__).resolve().parents[2]
 EXCERPT = REPO / "tests" / "data" / "broad" / "07_undisturbed_fast_rotation_B_16s-46s_every2nd.csv.gz"
@@ -125,11 +125,7 @@ def test_until_they_are_dropped_magnetometers_do_not_take_back_an_impossible_bra
 def test_online_and_batch_drop_the_magnetometers_on_the_same_sample() -> None:
     rec, _, _ = _sim("walking", 2)
     swapped = dataclasses.replace(rec, mag2=rec.mag2 @ AK8963.T).slice(0, 900)
-    batch = process(swapped, seed=2)
-    pipe = pipeline_for(swapped, seed=2)
-    frames = [pipe.update(swapped.sample(k)) for k in range(len(swapped))]
-    online = np.array([f.angle_deg for f in frames])
-    np.testing.assert_allclose(online, batch.angle_deg, rtol=0, atol=1e-9)
+    pipe, frames, batch = check_online_equals_batch(swapped, seed=2)
     flagged = [k for k, f in enumerate(frames) if "magnetometers_dropped" in f.events]
     assert len(flagged) == 1  # the sample on which they were dropped, for the session's event log
     assert pipe.summary().magnetometer == batch.summary.magnetometer

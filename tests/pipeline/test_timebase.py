@@ -7,9 +7,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from pipeline import KneePipeline, PipelineParams, pipeline_for, process
+from pipeline import KneePipeline, PipelineParams, process
 from pipeline.simulate import SimParams, simulate
 from pipeline.timebase import ArrivalClock, bridge_lost_samples, is_bursty, nominal_period
+from tests.online_batch import check_online_equals_batch
 
 T = 0.01
 
@@ -132,10 +133,7 @@ def test_host_stamped_bursts_give_the_angle_of_sample_stamps() -> None:
 def test_online_equals_batch_on_host_stamped_bursts() -> None:
     sim = simulate(SimParams(exercise="squats", duration_s=8.0), np.random.default_rng(3))
     rec = dataclasses.replace(sim.recording, t=arrival_stamps(sim.recording.t, 4))
-    batch = process(rec, seed=3, chunk_size=101)
-    pipe = pipeline_for(rec, seed=3)
-    online = np.array([pipe.update(rec.sample(k)).angle_deg for k in range(len(rec))])
-    np.testing.assert_array_equal(online, batch.angle_deg)
+    _, _, batch = check_online_equals_batch(rec, seed=3, chunk_size=101)
     np.testing.assert_array_equal(batch.t, rec.t)  # rows keep their stamps
 
 
@@ -186,7 +184,4 @@ def test_online_equals_batch_through_lost_samples() -> None:
     keep = np.random.default_rng(6).random(len(sim.recording)) >= 0.1
     keep[:3] = True
     rec = sim.recording.rows(keep)
-    batch = process(rec, seed=5, chunk_size=57)
-    pipe = pipeline_for(rec, seed=5)
-    online = np.array([pipe.update(rec.sample(k)).angle_deg for k in range(len(rec))])
-    np.testing.assert_array_equal(online, batch.angle_deg)
+    check_online_equals_batch(rec, seed=5, chunk_size=57)
