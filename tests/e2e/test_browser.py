@@ -271,7 +271,18 @@ def test_live_squats_session_end_to_end(page: Any, dashboard: Dashboard) -> None
     # because a loaded CI machine can starve the simulator)
     _wait_for(lambda: (_number(page.get_by_test_id("rate").inner_text()) or 0) > 0, 10, "a sample rate")
 
+    straight: list[bool] = []
+
     def zero_pose_set() -> bool:
+        # with the leg straight, as a clinician sets it: the simulator also rests at the bottom of each
+        # squat, and a zero taken there (98.6° on one of 120 seeds offline) makes standing read -98°;
+        # the flexion sign is then decided again and the range of motion restarts mid-squat. Straight
+        # on two polls 0.5 s apart: just up from the bottom, the request would take the still window
+        # that ended there less than a second ago (pipeline.zero_pose.select_zero)
+        reading = _number(angle.inner_text())
+        straight.append(reading is not None and abs(reading) < 10.0)
+        if straight[-2:] != [True, True]:
+            return False
         page.get_by_test_id("zero-pose").click()
         page.wait_for_function(
             "document.querySelector('#zero-result').textContent.startsWith('Zero pose ') "
@@ -281,7 +292,10 @@ def test_live_squats_session_end_to_end(page: Any, dashboard: Dashboard) -> None
         return page.locator("#zero-result").inner_text().startswith("Zero pose set")
 
     _wait_for(
-        zero_pose_set, 30, "the zero pose to be accepted (the simulator stands still between squats)", 1.0
+        zero_pose_set,
+        30,
+        "the zero pose to be accepted standing (the simulator stands still between squats)",
+        0.5,
     )
     replied = _number(page.locator("#zero-result").inner_text())
     assert replied is not None
