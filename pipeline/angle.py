@@ -109,6 +109,7 @@ from pipeline.eq39 import (
 )
 from pipeline.heading import (
     branch_decisive,
+    magnetometer_branch,
 )
 from pipeline.zero_pose import (
     zero_heading_own,
@@ -362,7 +363,7 @@ def angle_step(
         st[A_IMPLAUSIBLE_T] += dt
         if st[A_IMPLAUSIBLE_T] >= cfg[K_IMPLAUSIBLE_HOLD]:
             st[A_IMPLAUSIBLE_T] = 0.0
-            if cur == (0 if abs(wrap_pi(st[A_DELTA])) <= 0.5 * math.pi else 1):
+            if cur == magnetometer_branch(st[A_DELTA]):
                 # the branch the magnetometers prefer (δ + branch·π ≈ 0) is the impossible one: their
                 # relative heading is about 180° off, and they must not take it back (see kernel)
                 st[A_MAG_REFUTED] = 1.0

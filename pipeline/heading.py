@@ -121,6 +121,13 @@ def score_branches(
 
 
 @nb.njit(cache=True)
+def magnetometer_branch(delta: float) -> int:
+    """The branch under which δ + branch·π is nearest 0 (rad): the one magnetometers that share a
+    north prefer, their headings already agreeing."""
+    return 0 if abs(wrap_pi(delta)) <= 0.5 * math.pi else 1
+
+
+@nb.njit(cache=True)
 def branch_decisive(cfg: FloatArray, st: FloatArray, better: int, strict: bool) -> bool:
     """Does the window clearly favour branch ``better`` over the other one?
 
@@ -312,7 +319,7 @@ def heading_and_branch(
             elif mag_recent:
                 # both sensors see the magnetic field: their headings already agree, δ ≈ 0 is the
                 # natural branch; only decisive gyro evidence (a disturbed field) overrides it
-                preferred = 0 if abs(wrap_pi(st[A_DELTA])) <= 0.5 * math.pi else 1
+                preferred = magnetometer_branch(st[A_DELTA])
                 # ... and so do the accelerometers (a seated extension with one sensor's north turned
                 # from the first sample: neither the gyros nor the relative-orientation fit can
                 # refute it there, the knee's acceleration can)

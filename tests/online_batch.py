@@ -8,8 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline import KneePipeline, PipelineParams, pipeline_for, process
-from pipeline.knee import Frame, Result
+from pipeline import Frame, KneePipeline, PipelineParams, Result, pipeline_for, process
 from pipeline.recording import Recording
 
 
