@@ -18,7 +18,13 @@ of that many µT to each sensor's readings (the field is 49 µT). ``gyro_bias_ra
 gyroscope axis a constant offset of std 2.9°/s (uncalibrated consumer gyroscopes; the simulator's
 default is 0.57°/s; ``pipeline.gyro_offset``). ``gyro_limit_dps`` reads both
 gyroscopes as 16-bit ones of that range (±250°/s: the MPU-9250's default; the shank's swing reaches
-437°/s in walking: ``pipeline.gyro_saturation``). ``off_axis_deg=15`` is
+437°/s in walking: ``pipeline.gyro_saturation``). Uncalibrated or unsynchronised sensors (the
+pipeline does not estimate these; measured to say what a rig must provide): ``desync_ms`` reads
+sensor 2 that many ms late (its rows linearly interpolated at t − desync; two IMUs on separate
+clocks or links), ``gyro_scale_pct`` / ``acc_scale_pct`` give each axis of each sensor a
+sensitivity error drawn uniformly within ± that share, ``acc_bias_m_s2`` a constant offset of that
+size in a random direction per sensor (an uncalibrated MEMS accelerometer: the MPU-9250 allows
+±0.8 m/s² on x and y). ``off_axis_deg=15`` is
 a knee's screw-home rotation at its large end (15° at 90° flexion). ``heel_strike_g`` only
 acts in walking (the other exercises have no foot contacts: their row repeats the soft-tissue one).
 """
@@ -37,6 +43,7 @@ from pipeline.simulate import SimParams, simulate
 
 TRANSFORMS = (
     "drop", "stamp_jitter", "live", "clock", "burst", "mag_axes", "mag_offset_ut", "gyro_limit_dps",
+    "desync_ms", "gyro_scale_pct", "acc_scale_pct", "acc_bias_m_s2",
 )  # fmt: skip
 #: AK8963 readings in MPU-9250 gyroscope axes: (y, x, −z)
 AK8963 = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
@@ -79,7 +86,34 @@ def perturbed(rec: Recording, c: dict[str, Any], seed: int) -> tuple[Recording, 
     if "gyro_limit_dps" in c:
         lim = c["gyro_limit_dps"]
         out = dataclasses.replace(out, gyr1=int16_gyro(out.gyr1, lim), gyr2=int16_gyro(out.gyr2, lim))
+    if "desync_ms" in c:
+        late = c["desync_ms"] * 1e-3
+        out = dataclasses.replace(
+            out, gyr2=late_rows(out.t, out.gyr2, late), acc2=late_rows(out.t, out.acc2, late),
+            mag2=None if out.mag2 is None else late_rows(out.t, out.mag2, late),
+        )  # fmt: skip
+    cal = np.random.default_rng(500 + seed)
+    for key, field in (("gyro_scale_pct", "gyr"), ("acc_scale_pct", "acc")):
+        if key in c:
+            s = 1.0 + cal.uniform(-1.0, 1.0, (2, 3)) * c[key] / 100.0
+            out = dataclasses.replace(
+                out,
+                **{
+                    f"{field}1": getattr(out, f"{field}1") * s[0],
+                    f"{field}2": getattr(out, f"{field}2") * s[1],
+                },
+            )
+    if "acc_bias_m_s2" in c:
+        u = cal.normal(size=(2, 3))
+        b = c["acc_bias_m_s2"] * u / np.linalg.norm(u, axis=1, keepdims=True)
+        out = dataclasses.replace(out, acc1=out.acc1 + b[0], acc2=out.acc2 + b[1])
     return out, keep
+
+
+def late_rows(t: np.ndarray, x: np.ndarray, late_s: float) -> np.ndarray:
+    """Readings x (N, 3) at times t (N,) as a sensor reads them ``late_s`` late: row k holds the
+    value at t_k − late_s (linear interpolation; the first rows repeat the first reading)."""
+    return np.stack([np.interp(t - late_s, t, x[:, i]) for i in range(3)], axis=1)
 
 
 def int16_gyro(g: np.ndarray, limit_dps: float) -> np.ndarray:
@@ -140,6 +174,13 @@ cases: list[dict[str, Any]] = [
     dict(gyro_limit_dps=500.0, soft_tissue=True, off_axis_deg=3.0, magnetometer=False),
     dict(soft_tissue=True, off_axis_deg=15.0),
     dict(soft_tissue=True, off_axis_deg=15.0, magnetometer=False),
+    dict(desync_ms=10.0),
+    dict(desync_ms=20.0, magnetometer=False),
+    dict(desync_ms=20.0, soft_tissue=True, off_axis_deg=3.0),
+    dict(gyro_scale_pct=3.0, soft_tissue=True, off_axis_deg=3.0, magnetometer=False),
+    dict(acc_scale_pct=3.0, soft_tissue=True, off_axis_deg=3.0, magnetometer=False),
+    dict(acc_bias_m_s2=0.3, soft_tissue=True, off_axis_deg=3.0),
+    dict(acc_bias_m_s2=1.0, soft_tissue=True, off_axis_deg=3.0, magnetometer=False),
 ]
 ex: Any = sys.argv[1] if len(sys.argv) > 1 else "walking"
 for c in cases:
