@@ -90,6 +90,8 @@ from pipeline.angle_state import (
     K_FUSION_TAU,
     K_FUSION_TAU_UNCONV,
     K_IMPLAUSIBLE_HOLD,
+    K_IMPOSSIBLE,
+    K_IMPOSSIBLE_HOLD,
     K_MAX_PLAUSIBLE,
     N_RING,
     RING_SKIP,
@@ -360,7 +362,11 @@ def angle_step(
     cur = int(st[A_BRANCH])
     roughly = spread_rad < AXIS_OK_FACTOR * cfg[K_CONV_HINT]
     if roughly and abs(st[A_ALPHA]) > cfg[K_MAX_PLAUSIBLE] and not branch_decisive(cfg, st, cur, False):
-        st[A_IMPLAUSIBLE_T] += dt
+        # beyond the impossible limit the hold runs down in K_IMPOSSIBLE_HOLD instead
+        speed = 1.0
+        if abs(st[A_ALPHA]) > cfg[K_IMPOSSIBLE]:
+            speed = cfg[K_IMPLAUSIBLE_HOLD] / max(cfg[K_IMPOSSIBLE_HOLD], 1e-6)
+        st[A_IMPLAUSIBLE_T] += dt * speed
         if st[A_IMPLAUSIBLE_T] >= cfg[K_IMPLAUSIBLE_HOLD]:
             st[A_IMPLAUSIBLE_T] = 0.0
             if cur == magnetometer_branch(st[A_DELTA]):

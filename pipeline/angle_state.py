@@ -45,7 +45,9 @@ K_JOINT_TAU = 18
 K_JOINT_T = 19
 K_JOINT_WEAK = 20
 K_JOINT_LEVER = 21
-N_KCFG = 22
+K_IMPOSSIBLE = 22
+K_IMPOSSIBLE_HOLD = 23
+N_KCFG = 24
 
 # --- state indices ---
 A_T = 0  # s since the first sample
@@ -198,6 +200,13 @@ class AngleParams:
     # arms): a branch that needs the knee metres away does not describe a leg (pipeline.joint_center)
     joint_max_lever_m: float = 1.0
     implausible_hold_s: float = 0.5
+    # beyond this no knee goes, whatever the noise (10° past the passive limit): the hold above runs
+    # down in impossible_hold_s. The wrong branch of a seated extension without a magnetometer reads
+    # the seated angle plus the extension (seated at 88°, a full extension reads 176°); 0.5 s of it
+    # was most of the first extension (simulated, 6D with soft tissue: 4 of 24 seeds read 20-23° over
+    # the whole recording, the angle near 180° for 0.5-1 s; BENCHMARKS.md, session 23)
+    impossible_deg: float = 170.0
+    impossible_hold_s: float = 0.1
 
     def to_array(self) -> FloatArray:
         c = np.zeros(N_KCFG)
@@ -215,6 +224,8 @@ class AngleParams:
         c[K_MAX_DT] = self.max_dt_s
         c[K_MAX_PLAUSIBLE] = math.radians(self.max_plausible_deg)
         c[K_IMPLAUSIBLE_HOLD] = self.implausible_hold_s
+        c[K_IMPOSSIBLE] = math.radians(self.impossible_deg)
+        c[K_IMPOSSIBLE_HOLD] = self.impossible_hold_s
         c[K_JOINT_RATIO] = self.joint_switch_ratio
         c[K_JOINT_SEP] = self.joint_min_separation_m2_s4
         c[K_JOINT_TAU] = self.joint_lowpass_tau_s

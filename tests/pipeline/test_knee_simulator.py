@@ -391,6 +391,22 @@ def test_seated_extensions_with_15_degrees_of_off_axis_rotation() -> None:
     assert _rmse(result.angle_deg[late] - truth.angle_deg[late]) < 4.0
 
 
+@pytest.mark.parametrize("seed", [0, 15])
+def test_seated_extensions_without_magnetometer_leave_an_impossible_angle_at_once(seed: int) -> None:
+    """Seated extensions, 6D, soft tissue + 4° off-axis: the first extension after sitting down can
+    start on the wrong heading branch, which reads the seated angle plus the extension. Past 170°, a
+    reading no knee gives, the branch switches within 0.1 s instead of the 0.5 s held past 160°
+    (0.40-0.42 s beyond 170° and whole-recording RMSE 22.8-23.1° on 4677342; now 0.08-0.09 s and
+    13.0-15.6°)."""
+    truth, result = _run(
+        seed, exercise="knee_extension", magnetometer=False, soft_tissue=True, off_axis_deg=4.0
+    )
+    dt = np.diff(truth.t, prepend=truth.t[0])
+    beyond = float(dt[np.abs(result.angle_deg) > 170.0].sum())
+    assert beyond < 0.2, beyond
+    assert _rmse(result.angle_deg - truth.angle_deg, remove_offset=True) < 18.0
+
+
 def test_walking_with_one_magnetometer_turned_150_degrees_from_the_start() -> None:
     """As above, in walking: the gyros' own fit of the magnetometers' heading offset lands on the other
     branch (about −30°, nearly planar motion), the relative-orientation fit does not (late RMSE
