@@ -27,6 +27,7 @@ from pipeline.angle_state import (
     A_EV_LAST,
     A_EV_MT,
     A_EV_N,
+    A_EV_PLANAR,
     A_EV_POS,
     A_EV_RATE,
     A_GD,
@@ -71,6 +72,8 @@ EV_MIN_ROWS = 25
 EV_MIN_ROWS_EARLY = 12
 EV_EVERY_EARLY_S = 0.1
 EV_EARLY_ROWS = 100
+#: both segments' rates this dominated by one direction over the window: motion about one axis
+PLANAR_DOMINANCE = 0.95
 
 
 @nb.njit(cache=True)
@@ -87,15 +90,31 @@ def score_branches(
     of such an axis differs between the branches by the thigh's own rate (in a squat the wrong
     branch's relative rate, nearly the segments' rates cancelling, is small), which picked the
     wrong branch; each branch fitted alike is the fair comparison then.
+
+    Where both segments turn about one direction over the window (each segment's rate λmax / trace
+    above PLANAR_DOMINANCE; st[A_EV_PLANAR] holds the smaller one) each residual is taken as a
+    share of that branch's own relative-rate energy (times the mean squared rate, so the tests keep
+    their scale). In a squat the wrong branch's relative rate is the rigid-body mode, thigh and
+    shank turning together, nearly cancelling: small, with a small absolute residual, while the
+    right one carries the off-axis coupling and soft tissue at the knee's rate; absolute residuals
+    "kept" the wrong branch against the accelerometers over the first squat (6D, soft tissue,
+    seed 11). Where the motion turns about several axes the plain residual stays (the real hinge
+    moved at random started worse with the share).
     """
     r = np.empty((3, 3))
     u2b, tmp, v = work[3], work[4], work[5]
     n = int(st[A_EV_N])
     sr = 0.0
     scat = np.zeros((2, 3, 3))
+    energy = np.zeros(2)
+    seg = np.zeros((2, 3, 3))  # each segment's own rate (earth frame) second moment
     for i in range(n):
         for k in range(6):
             sr += ev[i, k] * ev[i, k]
+        for m in range(2):
+            for a in range(3):
+                for c in range(3):
+                    seg[m, a, c] += ev[i, 3 * m + a] * ev[i, 3 * m + c]
         quat_to_matrix(ev[i, 6:10], r)
         for b in range(2):
             rotz(delta + b * math.pi, ev[i, 3:6], u2b)
@@ -106,6 +125,14 @@ def score_branches(
             for a in range(3):
                 for c in range(3):
                     scat[b, a, c] += v[a] * v[c]
+            energy[b] += v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
+    dom = 1.0
+    for m in range(2):
+        lam3 = np.linalg.eigvalsh(seg[m])
+        tr = lam3[0] + lam3[1] + lam3[2]
+        dom = min(dom, lam3[2] / tr if tr > 0.0 else 0.0)
+    st[A_EV_PLANAR] = dom
+    planar = dom > PLANAR_DOMINANCE
     for b in range(2):
         if own_line:
             lam = np.linalg.eigvalsh(scat[b])
@@ -116,7 +143,12 @@ def score_branches(
             for a in range(3):
                 for c in range(3):
                     e -= j1[a] * scat[b, a, c] * j1[c]
-        st[A_E0 + b] = max(e, 0.0) / n
+        if planar:
+            # motion about one axis: each branch's residual as a share of its own relative-rate
+            # energy (the wrong branch's is the rigid-body mode, small, with a small residual)
+            st[A_E0 + b] = max(e, 0.0) / max(energy[b], 1e-12) * (sr / n)
+        else:
+            st[A_E0 + b] = max(e, 0.0) / n
     st[A_EV_RATE] = sr / n
 
 
