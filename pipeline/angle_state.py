@@ -118,8 +118,7 @@ A_WIN_DELTA = A_CK2 + 1  # δ + branch·π (rad) when the window after a slip (r
 A_F_PRE = A_WIN_DELTA + 1  # f before the slip, with the axes of A_PRE_J1 (see angle_step)
 A_LOCK_DELTA = A_F_PRE + 1  # δ + branch·π (rad) that f was locked under, following δ slowly
 A_MAG_REFUTED = A_LOCK_DELTA + 1  # 1: the magnetometers' branch read an impossible angle (for good)
-A_EV_PLANAR = A_MAG_REFUTED + 1  # smaller of the two segments' rate dominance over the window (0-1)
-N_ASTATE = A_EV_PLANAR + 1
+N_ASTATE = A_MAG_REFUTED + 1
 EV_JOINT = 10  # first joint-evidence column of the window rows
 
 

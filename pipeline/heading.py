@@ -27,7 +27,6 @@ from pipeline.angle_state import (
     A_EV_LAST,
     A_EV_MT,
     A_EV_N,
-    A_EV_PLANAR,
     A_EV_POS,
     A_EV_RATE,
     A_GD,
@@ -92,14 +91,13 @@ def score_branches(
     wrong branch; each branch fitted alike is the fair comparison then.
 
     Where both segments turn about one direction over the window (each segment's rate λmax / trace
-    above PLANAR_DOMINANCE; st[A_EV_PLANAR] holds the smaller one) each residual is taken as a
-    share of that branch's own relative-rate energy (times the mean squared rate, so the tests keep
-    their scale). In a squat the wrong branch's relative rate is the rigid-body mode, thigh and
+    above PLANAR_DOMINANCE) each residual is taken as a share of that branch's own relative-rate
+    energy (times the mean squared rate, so the tests keep their scale). In a squat the wrong branch's relative rate is the rigid-body mode, thigh and
     shank turning together, nearly cancelling: small, with a small absolute residual, while the
     right one carries the off-axis coupling and soft tissue at the knee's rate; absolute residuals
-    "kept" the wrong branch against the accelerometers over the first squat (6D, soft tissue,
-    seed 11). Where the motion turns about several axes the plain residual stays (the real hinge
-    moved at random started worse with the share).
+    favoured the wrong branch over the whole first squat (6D, soft tissue, seed 11). Where the
+    motion turns about several axes the plain residual stays (the real hinge moved at random
+    started worse with the share).
     """
     r = np.empty((3, 3))
     u2b, tmp, v = work[3], work[4], work[5]
@@ -131,7 +129,6 @@ def score_branches(
         lam3 = np.linalg.eigvalsh(seg[m])
         tr = lam3[0] + lam3[1] + lam3[2]
         dom = min(dom, lam3[2] / tr if tr > 0.0 else 0.0)
-    st[A_EV_PLANAR] = dom
     planar = dom > PLANAR_DOMINANCE
     for b in range(2):
         if own_line:

@@ -410,8 +410,8 @@ def test_seated_extensions_without_magnetometer_leave_an_impossible_angle_at_onc
 def test_the_first_squat_without_magnetometer_is_not_kept_on_the_rigid_body_branch() -> None:
     """Squats, 6D, soft tissue + 4° off-axis, seed 11: in motion about one axis the wrong heading
     branch's relative rate is the rigid-body mode (thigh and shank rates nearly cancel), small, and
-    so is its absolute residual off the axis line; the gyros "kept" it against the accelerometers
-    over the whole first squat (whole-recording RMSE 15.8° on be90c25). Scored as a share of each
+    so is its absolute residual off the axis line; the gyros favoured it over the whole first squat
+    (whole-recording RMSE 15.8° on be90c25). Scored as a share of each
     branch's own relative-rate energy, the first squat reads right (1.9°)."""
     truth, result = _run(11, exercise="squats", magnetometer=False, soft_tissue=True, off_axis_deg=4.0)
     assert _rmse(result.angle_deg - truth.angle_deg, remove_offset=True) < 4.0
