@@ -92,12 +92,12 @@ def score_branches(
 
     Where both segments turn about one direction over the window (each segment's rate λmax / trace
     above PLANAR_DOMINANCE) each residual is taken as a share of that branch's own relative-rate
-    energy (times the mean squared rate, so the tests keep their scale). In a squat the wrong branch's relative rate is the rigid-body mode, thigh and
-    shank turning together, nearly cancelling: small, with a small absolute residual, while the
-    right one carries the off-axis coupling and soft tissue at the knee's rate; absolute residuals
-    favoured the wrong branch over the whole first squat (6D, soft tissue, seed 11). Where the
-    motion turns about several axes the plain residual stays (the real hinge moved at random
-    started worse with the share).
+    energy (times the mean squared rate, so the tests keep their scale). In a squat the wrong
+    branch's relative rate is the rigid-body mode, thigh and shank turning together, nearly
+    cancelling: small, with a small absolute residual, while the right one carries the off-axis
+    coupling and soft tissue at the knee's rate; absolute residuals favoured the wrong branch over
+    the whole first squat (6D, soft tissue, seed 11). Where the motion turns about several axes the
+    plain residual stays (the real hinge moved at random started worse with the share).
     """
     r = np.empty((3, 3))
     u2b, tmp, v = work[3], work[4], work[5]
