@@ -51,6 +51,7 @@ from pipeline.angle_state import (
     N_EV,
     restart_flexion_sign,
 )
+from pipeline.axis.sphere import dominant_direction
 from pipeline.eq39 import (
     matvec,
     quat_to_matrix,
@@ -124,12 +125,7 @@ def score_branches(
                 for c in range(3):
                     scat[b, a, c] += v[a] * v[c]
             energy[b] += v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
-    dom = 1.0
-    for m in range(2):
-        lam3 = np.linalg.eigvalsh(seg[m])
-        tr = lam3[0] + lam3[1] + lam3[2]
-        dom = min(dom, lam3[2] / tr if tr > 0.0 else 0.0)
-    planar = dom > PLANAR_DOMINANCE
+    planar = min(dominant_direction(seg[0], tmp), dominant_direction(seg[1], tmp)) > PLANAR_DOMINANCE
     for b in range(2):
         if own_line:
             lam = np.linalg.eigvalsh(scat[b])
