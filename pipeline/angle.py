@@ -69,6 +69,7 @@ from pipeline.angle_state import (
     A_LOCK_NEG,
     A_LOCK_POS,
     A_MAG_REFUTED,
+    A_NORTH_LOST,
     A_PRE_J1,
     A_PRE_MIN,
     A_RING,
@@ -154,6 +155,19 @@ def note_gap(st: FloatArray) -> None:
     st[A_T_CONV] = 0.0
     st[A_ALPHA_INIT] = 0.0
     st[A_JF_ON] = 0.0
+
+
+@nb.njit(cache=True)
+def note_north_lost(st: FloatArray) -> None:
+    """The magnetometers were just dropped (``pipeline.mag_frame``): the branch evidence window's
+    rows are in the headings they set, which were not one north. Forget them; the branch is then
+    re-scored on EV_EARLY_ROWS (2 s) of new motion, not sooner (``heading_and_branch``). δ and the
+    branch stay: the filters keep the heading they had."""
+    st[A_E0] = 0.0
+    st[A_E1] = 0.0
+    st[A_EV_N] = 0.0
+    st[A_EV_POS] = 0.0
+    st[A_NORTH_LOST] = 1.0
 
 
 @nb.njit(cache=True)

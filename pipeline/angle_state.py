@@ -118,7 +118,8 @@ A_WIN_DELTA = A_CK2 + 1  # δ + branch·π (rad) when the window after a slip (r
 A_F_PRE = A_WIN_DELTA + 1  # f before the slip, with the axes of A_PRE_J1 (see angle_step)
 A_LOCK_DELTA = A_F_PRE + 1  # δ + branch·π (rad) that f was locked under, following δ slowly
 A_MAG_REFUTED = A_LOCK_DELTA + 1  # 1: the magnetometers' branch read an impossible angle (for good)
-N_ASTATE = A_MAG_REFUTED + 1
+A_NORTH_LOST = A_MAG_REFUTED + 1  # 1: the magnetometers were dropped (the branch then scored as usual)
+N_ASTATE = A_NORTH_LOST + 1
 EV_JOINT = 10  # first joint-evidence column of the window rows
 
 

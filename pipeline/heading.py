@@ -34,6 +34,7 @@ from pipeline.angle_state import (
     A_HC_S,
     A_JF,
     A_JF_ON,
+    A_NORTH_LOST,
     A_PG,
     A_T_CONV,
     EV_BRANCH,
@@ -285,10 +286,13 @@ def heading_and_branch(
                 ev[pos, EV_JOINT + k] = st[A_JF + N_JCOL + k]
             st[A_EV_POS] = (pos + 1) % N_EV
             st[A_EV_N] = min(st[A_EV_N] + 1.0, N_EV)
-        young = not mag_recent and st[A_EV_N] < EV_EARLY_ROWS
+        if st[A_NORTH_LOST] != 0.0 and st[A_EV_N] >= EV_EARLY_ROWS:
+            st[A_NORTH_LOST] = 0.0
+        lost = st[A_NORTH_LOST] != 0.0
+        young = not mag_recent and st[A_EV_N] < EV_EARLY_ROWS and not lost
         every = EV_EVERY_EARLY_S if young else EV_EVERY_S
         if st[A_EV_MT] - st[A_EV_EVAL] >= every and st[A_EV_N] >= (
-            EV_MIN_ROWS_EARLY if young else EV_MIN_ROWS
+            EV_EARLY_ROWS if lost else EV_MIN_ROWS_EARLY if young else EV_MIN_ROWS
         ):
             st[A_EV_EVAL] = st[A_EV_MT]
             score_branches(st, ev, j1, st[A_DELTA], work, not converged)

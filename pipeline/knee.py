@@ -20,7 +20,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from pipeline.angle import note_gap
+from pipeline.angle import note_gap, note_north_lost
 from pipeline.angle_state import A_ZERO_REQ, AngleParams, new_angle_state
 from pipeline.axis.filter_state import (
     S_CHECKS,
@@ -33,7 +33,7 @@ from pipeline.axis.filter_state import (
     AxisParams,
     AxisState,
 )
-from pipeline.axis.particle_filter import initialise
+from pipeline.axis.particle_filter import forget_headings, initialise
 from pipeline.gyro_offset import WIDE_LIMIT_DEG_S, StillSecondOffsets
 from pipeline.gyro_saturation import TRUST_AFTER_S, SaturationDetector, hinge_rates
 from pipeline.jitter_clock import ClockTest, JitterClock, stamps_scatter_about_a_clock
@@ -443,6 +443,8 @@ class KneePipeline:
             assert r1 is not None and r2 is not None
             mag1 = r1[0] if np.all(np.isfinite(r1)) else None
             mag2 = r2[0] if np.all(np.isfinite(r2)) else None
+            if check.dropped:
+                self._forget_north()
         q1 = self._filters[0].update(bridged[0], sample.acc1, mag1, dt_o)
         q2 = self._filters[1].update(bridged[1], sample.acc2, mag2, dt_o)
         self._prev_gyr = gyr
@@ -646,6 +648,15 @@ class KneePipeline:
             self._mag_check.restart()
         note_gap(self._kst)
 
+    def _forget_north(self) -> None:
+        """The magnetometers were just dropped: the headings they gave the filters so far were not
+        one north (a swinging one, in other axes or offset), so the statistics gathered in those
+        headings go: the relative-orientation fit's and the branch evidence window. The cloud, δ
+        and the branch stay."""
+        ax = self._ax
+        forget_headings(ax.p1, ax.p2, ax.sc, ax.rel, ax.hd)
+        note_north_lost(self._kst)
+
     def _checked_mag(
         self, gyr: tuple[FloatArray, FloatArray], mag: tuple[FloatArray | None, FloatArray | None],
         dt: FloatArray,
@@ -838,7 +849,22 @@ class KneePipeline:
         # bias estimates (a bias of 0.5-1°/s tilts the axis a gyro sees by about bias / rate)
         bias1, bias2 = self._filters[0].batch_bias, self._filters[1].batch_bias
         g1, g2 = rec.gyr1 - bias1, rec.gyr2 - bias2
-        out = self._run(t, rec.t, g1, rec.acc1, g2, rec.acc2, (b1 - bias1, b2 - bias2), q1, q2, mag, sat)
+        check = self._mag_check
+        d = check.drop_row if check is not None and m1 is not None and m2 is not None else -1
+        if d < 0:
+            out = self._run(t, rec.t, g1, rec.acc1, g2, rec.acc2, (b1 - bias1, b2 - bias2), q1, q2, mag, sat)
+        else:  # the rows before the drop, then the rest in headings no magnetometer sets
+            gi = (b1 - bias1, b2 - bias2)
+            head = np.empty((0, N_OUT)) if d == 0 else self._run(
+                t[:d], rec.t[:d], g1[:d], rec.acc1[:d], g2[:d], rec.acc2[:d], (gi[0][:d], gi[1][:d]),
+                q1[:d], q2[:d], mag[:d], sat[:d],
+            )  # fmt: skip
+            self._forget_north()
+            tail = self._run(
+                t[d:], rec.t[d:], g1[d:], rec.acc1[d:], g2[d:], rec.acc2[d:], (gi[0][d:], gi[1][d:]),
+                q1[d:], q2[d:], mag[d:], sat[d:],
+            )  # fmt: skip
+            out = np.concatenate([head, tail])
         self._prev_t = float(t[-1])
         self._prev_stamp = float(rec.t[-1])
         self._last_q = (q1[-1].copy(), q2[-1].copy())

@@ -146,6 +146,8 @@ class MagFrameCheck:
         self.turn = np.zeros((2, N_CANDIDATES))
         self.raw = np.zeros((2, 3))
         self.hi = np.zeros((2, 4, 4))
+        #: the row of the last ``apply`` on which the magnetometers were dropped (−1: none)
+        self.drop_row = -1
 
     @property
     def dropped(self) -> bool:
@@ -172,7 +174,7 @@ class MagFrameCheck:
         """
         out1 = np.ascontiguousarray(mag[0], dtype=np.float64).copy()
         out2 = np.ascontiguousarray(mag[1], dtype=np.float64).copy()
-        check_block(
+        self.drop_row = check_block(
             self.sc, self.dr, self.anchor, self.err, self.turn, self.raw, self.hi, CANDIDATES,
             np.ascontiguousarray(gyr[0], dtype=np.float64), np.ascontiguousarray(gyr[1], dtype=np.float64),
             np.ascontiguousarray(dt, dtype=np.float64), out1, out2,
@@ -326,10 +328,11 @@ def check_block(
     sc: FloatArray, dr: FloatArray, anchor: FloatArray, err: FloatArray, turn: FloatArray,
     raw: FloatArray, hi: FloatArray, cands: FloatArray, g1: FloatArray, g2: FloatArray, dt: FloatArray,
     m1: FloatArray, m2: FloatArray,
-) -> None:  # fmt: skip
+) -> int:  # fmt: skip
     """Run the check over rows (see :class:`MagFrameCheck`); blanks m1, m2 (N, 3) in place from the
-    row on which a sensor is found inconsistent."""
+    row on which a sensor is found inconsistent, and returns that row (−1: none in these rows)."""
     mb = np.empty(3)
+    first = -1
     for k in range(dt.shape[0]):
         dropped = _dropped(sc)
         for n in range(2):
@@ -366,5 +369,8 @@ def check_block(
                 sc[n, M_ANCHORED] = 1.0
                 sc[n, M_SPAN] = 0.0
         if _dropped(sc):
+            if first < 0 and not dropped:
+                first = k
             m1[k, :] = math.nan
             m2[k, :] = math.nan
+    return first

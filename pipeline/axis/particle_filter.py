@@ -223,6 +223,25 @@ def initialise(
 
 
 @nb.njit(cache=True)
+def forget_headings(
+    p1: FloatArray, p2: FloatArray, sc: FloatArray, rel: FloatArray, hd: FloatArray
+) -> None:  # fmt: skip
+    """The orientation filters' headings so far are void (the magnetometers that set them were
+    dropped): forget the relative-orientation statistics and the fits on them; the cloud stays."""
+    rel[:, :, :] = 0.0
+    profile_headings(rel, p1, p2, hd)
+    sc[S_ORI_SINCE] = 0.0
+    sc[S_ORI_VAR] = 0.0
+    sc[S_ORI_PSI] = 0.0
+    sc[S_ORI_FLIP] = 1.0
+    sc[S_ORI_MIS] = 1.0
+    sc[S_MH_PSI] = 0.0
+    sc[S_MH_W] = 0.0
+    sc[S_MH_FIT_T] = 0.0
+    sc[S_MH_OBS] = 0.0
+
+
+@nb.njit(cache=True)
 def _roughen(p: FloatArray, sigma: float, rng: np.random.Generator) -> None:
     for i in range(p.shape[0]):
         x = p[i, 0] + sigma * rng.standard_normal()
