@@ -122,6 +122,18 @@ def test_until_they_are_dropped_magnetometers_do_not_take_back_an_impossible_bra
     assert _late_rmse(process(swapped, seed=1).angle_deg, t, truth) < 3.0
 
 
+def test_after_the_drop_the_branch_is_scored_in_headings_no_magnetometer_set() -> None:
+    """Squats, sensor 2's readings in AK8963 axes (dropped at 6.6 s on seed 2): until then its
+    filter's north swung with every turn, and the relative-orientation fit and the branch evidence
+    gathered in those headings kept the wrong branch for the rest of the recording (t ≥ 10 s RMSE
+    39.8° on 2a85513). Forgotten at the drop, the branch is found again on new motion."""
+    rec, t, truth = _sim("squats", 2)
+    swapped = dataclasses.replace(rec, mag2=rec.mag2 @ AK8963.T)
+    result = process(swapped, seed=2)
+    assert "magnetometers ignored" in result.summary.magnetometer
+    assert _late_rmse(result.angle_deg, t, truth) < 12.0
+
+
 def test_online_and_batch_drop_the_magnetometers_on_the_same_sample() -> None:
     rec, _, _ = _sim("walking", 2)
     swapped = dataclasses.replace(rec, mag2=rec.mag2 @ AK8963.T).slice(0, 900)
