@@ -23,10 +23,12 @@ from numpy.typing import NDArray
 from pipeline.angle import note_gap, note_north_lost
 from pipeline.angle_state import A_ZERO_REQ, AngleParams, new_angle_state
 from pipeline.axis.filter_state import (
+    C_ORI_MAX_MIS,
     S_CHECKS,
     S_GN_MOVES,
     S_MH_ACCEPTED,
     S_MH_TRIED,
+    S_ORI_MIS,
     S_ORI_MOVES,
     S_REINITS,
     S_RESAMPLES,
@@ -649,12 +651,16 @@ class KneePipeline:
         note_gap(self._kst)
 
     def _forget_north(self) -> None:
-        """The magnetometers were just dropped: the headings they gave the filters so far were not
-        one north (a swinging one, in other axes or offset), so the statistics gathered in those
-        headings go: the relative-orientation fit's and the branch evidence window. The cloud, δ
-        and the branch stay."""
+        """The magnetometers were just dropped: the headings they gave the filters so far need not
+        have been one north (a swinging one, in other axes or offset). The branch evidence window,
+        gathered in them, goes; so do the relative-orientation statistics where their last fit says
+        no single heading offset fits them (misfit at or above ``orientation_max_misfit``): a field
+        turned only for a while leaves them consistent, and then they still pin the heading (a fit
+        on the next second of data would move the converged cloud). The cloud, δ and the branch
+        stay: the filters keep the heading they had."""
         ax = self._ax
-        forget_headings(ax.p1, ax.p2, ax.sc, ax.rel, ax.hd)
+        if ax.sc[S_ORI_MIS] >= self._acfg[C_ORI_MAX_MIS]:
+            forget_headings(ax.p1, ax.p2, ax.sc, ax.rel, ax.hd)
         note_north_lost(self._kst)
 
     def _checked_mag(
