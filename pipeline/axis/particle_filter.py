@@ -183,6 +183,27 @@ def normalise_weights(logw: FloatArray, w: FloatArray) -> None:
 
 
 @nb.njit(cache=True)
+def forget_headings(
+    p1: FloatArray, p2: FloatArray, sc: FloatArray, rel: FloatArray, hd: FloatArray
+) -> None:  # fmt: skip
+    """Forget the relative-orientation statistics and the fits on them (and the magnetometer-heading
+    fit); the cloud stays. On a re-initialisation (a slipped sensor changes the relative
+    orientation) and where the orientation filters' headings so far are void (the magnetometers
+    that set them were dropped)."""
+    rel[:, :, :] = 0.0
+    profile_headings(rel, p1, p2, hd)
+    sc[S_ORI_SINCE] = 0.0
+    sc[S_ORI_VAR] = 0.0
+    sc[S_ORI_PSI] = 0.0
+    sc[S_ORI_FLIP] = 1.0
+    sc[S_ORI_MIS] = 1.0
+    sc[S_MH_PSI] = 0.0
+    sc[S_MH_W] = 0.0
+    sc[S_MH_FIT_T] = 0.0
+    sc[S_MH_OBS] = 0.0
+
+
+@nb.njit(cache=True)
 def initialise(
     p1: FloatArray, p2: FloatArray, logw: FloatArray, w: FloatArray, est: FloatArray, sc: FloatArray,
     stat: FloatArray, rel: FloatArray, hd: FloatArray, rng: np.random.Generator,
@@ -205,40 +226,11 @@ def initialise(
     sc[S_SINCE_GN] = 0.0
     sc[S_BUF_T] = -1e300
     stat[:, :, :] = 0.0  # from before a slip as well
-    rel[:, :, :] = 0.0  # the relative orientation changes with a slipped sensor
-    profile_headings(rel, p1, p2, hd)
-    sc[S_ORI_SINCE] = 0.0
-    sc[S_ORI_VAR] = 0.0
-    sc[S_ORI_PSI] = 0.0
-    sc[S_ORI_FLIP] = 1.0
-    sc[S_ORI_MIS] = 1.0
-    sc[S_MH_PSI] = 0.0
-    sc[S_MH_W] = 0.0
-    sc[S_MH_FIT_T] = 0.0
-    sc[S_MH_OBS] = 0.0
+    forget_headings(p1, p2, sc, rel, hd)  # the relative orientation changes with a slipped sensor
     # the estimate itself is kept: the next power iterations start from it, so after a re-initialisation
     # the axis comes back with the sign it had (continuity of the angle's sign)
     sc[S_SPREAD1] = principal_axis(p1, w, est[0].copy(), 30)
     sc[S_SPREAD2] = principal_axis(p2, w, est[1].copy(), 30)
-
-
-@nb.njit(cache=True)
-def forget_headings(
-    p1: FloatArray, p2: FloatArray, sc: FloatArray, rel: FloatArray, hd: FloatArray
-) -> None:  # fmt: skip
-    """The orientation filters' headings so far are void (the magnetometers that set them were
-    dropped): forget the relative-orientation statistics and the fits on them; the cloud stays."""
-    rel[:, :, :] = 0.0
-    profile_headings(rel, p1, p2, hd)
-    sc[S_ORI_SINCE] = 0.0
-    sc[S_ORI_VAR] = 0.0
-    sc[S_ORI_PSI] = 0.0
-    sc[S_ORI_FLIP] = 1.0
-    sc[S_ORI_MIS] = 1.0
-    sc[S_MH_PSI] = 0.0
-    sc[S_MH_W] = 0.0
-    sc[S_MH_FIT_T] = 0.0
-    sc[S_MH_OBS] = 0.0
 
 
 @nb.njit(cache=True)
