@@ -217,7 +217,9 @@ def heading_and_branch(
     it weighs all data so far and not the samples of today's axis. ``psi_early`` (rad, NaN if none) is
     the same fit on less motion than that needs: it switches the branch only where the
     accelerometers lean the same way and the gyros do not decisively keep the current one (the
-    first squat of a short recording; alone, an early fit of walking took the rigid-body mode).
+    first squat of a short recording; alone, an early fit of walking took the rigid-body mode);
+    where it keeps the current branch, decisive gyros switch only where the accelerometers lean
+    to the switch (two of the three).
 
     The branch is re-scored every EV_EVERY_S of motion over the evidence window (``ev``, see N_EV)
     with today's axis and δ; without magnetometers sooner and more often while the window is young
@@ -319,6 +321,18 @@ def heading_and_branch(
             gyros = (
                 trusted and branch_decisive(cfg, st, other, mag_recent) and not _joint_favours(cfg, st, cur)
             )
+            if (
+                gyros
+                and psi_early == psi_early
+                and abs(wrap_pi(st[A_DELTA] + cur * math.pi - psi_early)) <= 0.5 * math.pi
+            ):
+                # ... but against an early fit that keeps the current branch, the accelerometers must
+                # lean to the switch too: two of the three evidences. The gyro window is scored with
+                # today's axis, which moves while the cloud settles; the fit weighs all data so far
+                # (6D squats from the first step, seed 9: the cloud moved 17-21° off at t = 1.8 s,
+                # the gyros switched against a fit with flip ratio 51 and switched back 0.4 s later;
+                # the angle read 60° low in between)
+                gyros = _joint_favours(cfg, st, other)
             # ... and where the gyros do not keep the current branch, the knee's acceleration as seen
             # from both sensors (planar motion about a horizontal axis: the gyros cannot tell). The
             # joint-centre fit uses δ, not the axis: a roughly known axis will do

@@ -369,6 +369,18 @@ def test_first_squat_of_a_short_recording_takes_the_early_fit_the_accelerometers
     assert _rmse(result.angle_deg - truth.angle_deg, remove_offset=True) < 6.0
 
 
+def test_squats_from_the_first_step_keep_the_branch_of_an_early_fit_against_unconfirmed_gyros() -> None:
+    """10 s of squats recorded from the first step, 6D, soft tissue, seed 9: at t = 1.8 s the cloud
+    moved 17-21° off the axis and the gyro window, scored with it, switched the branch against
+    an early relative-orientation fit (flip ratio 51) the accelerometers did not contradict; 0.4 s
+    later it switched back, and the angle read 60° low in between (whole RMSE 11.6° on 3c92f0f)."""
+    truth, result = _run(
+        9, exercise="squats", stand_still_s=0.0, duration_s=10.0, magnetometer=False, soft_tissue=True,
+        off_axis_deg=3.0,
+    )  # fmt: skip
+    assert _rmse(result.angle_deg - truth.angle_deg, remove_offset=True) < 4.0
+
+
 @pytest.mark.parametrize("offset_deg", [90.0, 150.0])
 def test_seated_extensions_with_one_magnetometer_turned_from_the_start(offset_deg: float) -> None:
     """Seated extensions, sensor 2's north turned for the whole recording: planar motion about a
