@@ -307,32 +307,31 @@ def heading_and_branch(
             # roughly known axis (``axis_ok``) without a magnetometer, a converged one to overrule
             # the magnetometer's prior
             trusted = converged if mag_recent else axis_ok
+            # the early fit, where there is one, keeps the current branch or is against it
+            has_early = psi_early == psi_early
+            early_keeps = has_early and abs(wrap_pi(st[A_DELTA] + cur * math.pi - psi_early)) <= 0.5 * math.pi
             # an early fit against the current branch that the accelerometers lean to, the gyros not
             # decisively against it ...
             early = (
-                psi_early == psi_early
-                and abs(wrap_pi(st[A_DELTA] + cur * math.pi - psi_early)) > 0.5 * math.pi
+                has_early
+                and not early_keeps
                 and _joint_favours(cfg, st, other)
                 and not (trusted and branch_decisive(cfg, st, cur, False))
             )
             # ... or decisive gyros the accelerometers do not clearly contradict (in near-planar
             # motion the gyro residuals differ by axis error and soft tissue only, the knee's
-            # acceleration does not)
+            # acceleration does not); against an early fit that keeps the current branch, only where
+            # the accelerometers lean to the switch: two of the three evidences. The gyro window is
+            # scored with today's axis, which moves while the cloud settles; the fit weighs all data
+            # so far (6D squats from the first step, seed 9: the cloud moved 17-21° off at t = 1.8 s,
+            # the gyros switched against a fit with flip ratio 51 and switched back 0.4 s later; the
+            # angle read 60° low in between)
             gyros = (
-                trusted and branch_decisive(cfg, st, other, mag_recent) and not _joint_favours(cfg, st, cur)
+                trusted
+                and branch_decisive(cfg, st, other, mag_recent)
+                and not _joint_favours(cfg, st, cur)
+                and (not early_keeps or _joint_favours(cfg, st, other))
             )
-            if (
-                gyros
-                and psi_early == psi_early
-                and abs(wrap_pi(st[A_DELTA] + cur * math.pi - psi_early)) <= 0.5 * math.pi
-            ):
-                # ... but against an early fit that keeps the current branch, the accelerometers must
-                # lean to the switch too: two of the three evidences. The gyro window is scored with
-                # today's axis, which moves while the cloud settles; the fit weighs all data so far
-                # (6D squats from the first step, seed 9: the cloud moved 17-21° off at t = 1.8 s,
-                # the gyros switched against a fit with flip ratio 51 and switched back 0.4 s later;
-                # the angle read 60° low in between)
-                gyros = _joint_favours(cfg, st, other)
             # ... and where the gyros do not keep the current branch, the knee's acceleration as seen
             # from both sensors (planar motion about a horizontal axis: the gyros cannot tell). The
             # joint-centre fit uses δ, not the axis: a roughly known axis will do
