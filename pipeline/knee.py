@@ -855,22 +855,22 @@ class KneePipeline:
         # bias estimates (a bias of 0.5-1°/s tilts the axis a gyro sees by about bias / rate)
         bias1, bias2 = self._filters[0].batch_bias, self._filters[1].batch_bias
         g1, g2 = rec.gyr1 - bias1, rec.gyr2 - bias2
+        gi = (b1 - bias1, b2 - bias2)
+
+        def rows(s: slice) -> FloatArray:
+            return self._run(
+                t[s], rec.t[s], g1[s], rec.acc1[s], g2[s], rec.acc2[s], (gi[0][s], gi[1][s]), q1[s], q2[s],
+                mag[s], sat[s],
+            )  # fmt: skip
+
         check = self._mag_check
         d = check.drop_row if check is not None and m1 is not None and m2 is not None else -1
         if d < 0:
-            out = self._run(t, rec.t, g1, rec.acc1, g2, rec.acc2, (b1 - bias1, b2 - bias2), q1, q2, mag, sat)
+            out = rows(slice(None))
         else:  # the rows before the drop, then the rest in headings no magnetometer sets
-            gi = (b1 - bias1, b2 - bias2)
-            head = np.empty((0, N_OUT)) if d == 0 else self._run(
-                t[:d], rec.t[:d], g1[:d], rec.acc1[:d], g2[:d], rec.acc2[:d], (gi[0][:d], gi[1][:d]),
-                q1[:d], q2[:d], mag[:d], sat[:d],
-            )  # fmt: skip
+            head = rows(slice(0, d)) if d > 0 else np.empty((0, N_OUT))
             self._forget_north()
-            tail = self._run(
-                t[d:], rec.t[d:], g1[d:], rec.acc1[d:], g2[d:], rec.acc2[d:], (gi[0][d:], gi[1][d:]),
-                q1[d:], q2[d:], mag[d:], sat[d:],
-            )  # fmt: skip
-            out = np.concatenate([head, tail])
+            out = np.concatenate([head, rows(slice(d, None))])
         self._prev_t = float(t[-1])
         self._prev_stamp = float(rec.t[-1])
         self._last_q = (q1[-1].copy(), q2[-1].copy())
