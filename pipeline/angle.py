@@ -60,6 +60,7 @@ from pipeline.angle_state import (
     A_FLEX_LOCKED,
     A_FLEX_NEG,
     A_FLEX_POS,
+    A_FLEX_SPREAD,
     A_HC_C,
     A_HC_S,
     A_IMPLAUSIBLE_T,
@@ -84,6 +85,7 @@ from pipeline.angle_state import (
     A_WIN_PREV,
     A_WIN_U,
     A_WIN_WAIT,
+    AXIS_FORMED_FACTOR,
     AXIS_OK_FACTOR,
     EV_BRANCH,
     K_CONV_HINT,
@@ -256,7 +258,15 @@ def angle_step(
             st[A_FLEX] = -st[A_FLEX]
             store_axes(st, A_LOCK_J1, j1, j2s)
             events |= EV_BRANCH
-    if spread_rad < 8.0 * cfg[K_CONV_HINT] and st[A_FLEX_FROZEN] == 0.0:
+    if spread_rad < AXIS_FORMED_FACTOR * cfg[K_CONV_HINT] and st[A_FLEX_FROZEN] == 0.0:
+        if st[A_FLEX_SPREAD] == 0.0 or spread_rad < 0.5 * st[A_FLEX_SPREAD]:
+            # excursions read under a cloud twice as wide as today's are dropped: its axis can read
+            # an excursion mirrored or magnified, and the hysteresis below would keep f on them
+            # (the real hinge mounted at random, trial 5, seed 0, with the branch scored from a
+            # 37° cloud: f stayed mirrored for 0.6 s after the cloud was within 7°)
+            st[A_FLEX_POS] = 0.0
+            st[A_FLEX_NEG] = 0.0
+            st[A_FLEX_SPREAD] = max(spread_rad, 1e-9)
         st[A_FLEX_POS] = max(st[A_FLEX_POS], meas)
         st[A_FLEX_NEG] = max(st[A_FLEX_NEG], -meas)
         if st[A_FLEX_LOCKED] == 0.0:

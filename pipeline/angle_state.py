@@ -119,7 +119,8 @@ A_F_PRE = A_WIN_DELTA + 1  # f before the slip, with the axes of A_PRE_J1 (see a
 A_LOCK_DELTA = A_F_PRE + 1  # δ + branch·π (rad) that f was locked under, following δ slowly
 A_MAG_REFUTED = A_LOCK_DELTA + 1  # 1: the magnetometers' branch read an impossible angle (for good)
 A_NORTH_LOST = A_MAG_REFUTED + 1  # 1: the magnetometers were dropped (the branch then scored as usual)
-N_ASTATE = A_NORTH_LOST + 1
+A_FLEX_SPREAD = A_NORTH_LOST + 1  # axis spread (rad) A_FLEX_POS / NEG were gathered from (0: none yet)
+N_ASTATE = A_FLEX_SPREAD + 1
 EV_JOINT = 10  # first joint-evidence column of the window rows
 
 
@@ -130,10 +131,16 @@ EV_JOINT = 10  # first joint-evidence column of the window rows
 N_EV = 512
 
 
-# the axis is "roughly known" (branch evidence trusted) once its cloud is within this many
-# convergence spreads (20°; 3 until session 17: in the first squat without magnetometers the
-# accelerometers decided 0.2 s before the cloud was within 15°, BENCHMARKS.md)
+# the axis is "roughly known" once its cloud is within this many convergence spreads (20°): δ's
+# correction reaches the output at once, an impossible angle switches the branch. (Until session 26
+# also the gate of the branch evidence, 3 until session 17: in the first squat without
+# magnetometers the accelerometers decided 0.2 s before the cloud was within 15°, BENCHMARKS.md)
 AXIS_OK_FACTOR = 4.0
+# the cloud has gathered on one estimate once it is within this many convergence spreads (40°; the
+# uniform start reads 55°, a cloud with a quarter of its weight in another mode 30°): what needs
+# only that the estimate means something (the branch scores before convergence, which fit each
+# branch its own line and need only δ from the estimate; f following the larger excursion)
+AXIS_FORMED_FACTOR = 8.0
 
 
 #: s of settled axis after re-convergence whose minimum output re-anchors the zero after a slip
@@ -295,5 +302,6 @@ def restart_flexion_sign(st: FloatArray) -> None:
     st[A_FLEX_LOCKED] = 0.0
     st[A_FLEX_POS] = 0.0
     st[A_FLEX_NEG] = 0.0
+    st[A_FLEX_SPREAD] = 0.0
     st[A_LOCK_POS] = 0.0
     st[A_LOCK_NEG] = 0.0

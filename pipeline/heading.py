@@ -303,9 +303,9 @@ def heading_and_branch(
             )
             cur = int(st[A_BRANCH])
             other = 1 - cur
-            # the scores are only as good as the axis they use: the gyro evidence decides only on a
-            # roughly known axis (``axis_ok``) without a magnetometer, a converged one to overrule
-            # the magnetometer's prior
+            # the scores are only as good as the δ they use: the gyro evidence decides only on a
+            # cloud gathered on one estimate (``axis_ok``) without a magnetometer, a converged axis
+            # to overrule the magnetometer's prior
             trusted = converged if mag_recent else axis_ok
             # the early fit, where there is one, keeps the current branch or is against it
             has_early = psi_early == psi_early

@@ -22,7 +22,7 @@ from pipeline.angle_state import (
     A_PREV_T,
     A_SIGN,
     A_T,
-    AXIS_OK_FACTOR,
+    AXIS_FORMED_FACTOR,
     EV_BRANCH,
     EV_ZERO_POSE,
     K_CONV_HINT,
@@ -143,9 +143,13 @@ def run_block(
             or kst[A_MAG_REFUTED] != 0.0
         )
         mag_ok = mag_recent and not refuted
+        # the branch evidence needs the axis only through δ (before convergence each branch is
+        # scored on its own line): a cloud gathered on one estimate will do. Free leg motion, 6D,
+        # seed 0: the estimate within 5° of both axes for 0.5 s at spreads of 24-44° (a minority of
+        # particles elsewhere), the branch wrong and waiting for 20°, the output at half the angle
         axis_ok = (
             asc[S_CONVERGED] != 0.0
-            or max(asc[S_SPREAD1], asc[S_SPREAD2]) < AXIS_OK_FACTOR * kcfg[K_CONV_HINT]
+            or max(asc[S_SPREAD1], asc[S_SPREAD2]) < AXIS_FORMED_FACTOR * kcfg[K_CONV_HINT]
         )
         # the relative-orientation fit's heading, branch included, where it is decisive: on seconds
         # of data (just after a re-initialisation a fit on half a second of walking can look like
