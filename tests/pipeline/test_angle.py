@@ -244,3 +244,19 @@ def test_a_heading_that_drifts_keeps_the_locked_f() -> None:
         stage.st[state.A_T] += 0.01
         stage.step(0.005 * k, converged=True, spread_deg=0.5, flex_deg=40.0)
     assert stage.st[state.A_FLEX_LOCKED] == 1.0 and stage.st[state.A_FLEX] == 1.0
+
+
+def test_excursions_read_under_a_wide_cloud_do_not_hold_f_once_it_is_tight() -> None:
+    """Under a wide cloud (36°) the first excursion reads mirrored (−25°, as a wrong axis can read
+    it) and f follows it; then, the cloud tight (7°, not yet tight enough to lock f), the knee flexes
+    to 20°. f must follow that excursion, not stay on the larger one of the wide cloud: before the
+    rule it read −20° (the real hinge mounted at random, trial 5, seed 0: f mirrored for 0.6 s)."""
+    stage = Stage()
+    for k in range(100):  # 0 → −25° → 0 in eq. 3.9, on a wide cloud
+        stage.step(0.0, converged=False, spread_deg=36.0, flex_deg=-25.0 * math.sin(math.pi * k / 99))
+    assert stage.st[state.A_FLEX] == -1.0  # followed the only excursion there was
+    for k in range(1, 151):  # to 20° and held there (the harness's rates are zero: the fusion lags)
+        out = stage.step(0.0, converged=False, spread_deg=7.0, flex_deg=0.4 * min(k, 50))
+    assert stage.st[state.A_FLEX_LOCKED] == 0.0  # below the 30° lock: the follow rule decided
+    assert stage.st[state.A_FLEX] == 1.0
+    assert math.isclose(out, 20.0, abs_tol=1.0), out
