@@ -221,6 +221,10 @@ def heading_and_branch(
     where it keeps the current branch, decisive gyros switch only where the accelerometers lean
     to the switch (two of the three).
 
+    ``axis_ok``: the cloud has gathered on one estimate (``AXIS_FORMED_FACTOR``, 40°), which is
+    all the branch evidence needs of the axis: δ from its estimate. "A roughly known axis" below
+    means this.
+
     The branch is re-scored every EV_EVERY_S of motion over the evidence window (``ev``, see N_EV)
     with today's axis and δ; without magnetometers sooner and more often while the window is young
     (EV_MIN_ROWS_EARLY).
