@@ -194,19 +194,19 @@ HEADING_FULL_WEIGHT = 0.25
 
 
 @nb.njit(cache=True)
-def _kept(cfg: FloatArray, st: FloatArray, cur: int, trusted: bool, axis_ok: bool, strict: bool) -> bool:
+def _kept(cfg: FloatArray, st: FloatArray, cur: int, trusted: bool, axis_formed: bool, strict: bool) -> bool:
     """Does the evidence keep branch ``cur`` against a prior or a fit: decisive gyros on a trusted
-    axis (``strict`` against the magnetometers' prior), or decisive accelerometers on a roughly
-    known one?"""
+    axis (``strict`` against the magnetometers' prior), or decisive accelerometers on a cloud
+    gathered on one estimate?"""
     gyros = trusted and branch_decisive(cfg, st, cur, strict)
-    return bool(gyros or (axis_ok and _joint_decisive(cfg, st, cur)))
+    return bool(gyros or (axis_formed and _joint_decisive(cfg, st, cur)))
 
 
 @nb.njit(cache=True)
 def heading_and_branch(
     cfg: FloatArray, st: FloatArray, r1: FloatArray, r2: FloatArray, j1: FloatArray, j2: FloatArray,
     g1: FloatArray, g2: FloatArray, dt: float, moving: bool, converged: bool, mag_recent: bool,
-    work: FloatArray, q1: FloatArray, ev: FloatArray, axis_ok: bool, a1: FloatArray, a2: FloatArray,
+    work: FloatArray, q1: FloatArray, ev: FloatArray, axis_formed: bool, a1: FloatArray, a2: FloatArray,
     jrow: FloatArray, psi_fit: float, psi_early: float,
 ) -> int:  # fmt: skip
     """Update the hinge-based relative heading δ and its branch. Returns EV_BRANCH on a switch.
@@ -221,9 +221,8 @@ def heading_and_branch(
     where it keeps the current branch, decisive gyros switch only where the accelerometers lean
     to the switch (two of the three).
 
-    ``axis_ok``: the cloud has gathered on one estimate (``AXIS_FORMED_FACTOR``, 40°), which is
-    all the branch evidence needs of the axis: δ from its estimate. "A roughly known axis" below
-    means this.
+    ``axis_formed``: the cloud has gathered on one estimate (``AXIS_FORMED_FACTOR``, 40°), which is
+    all the branch evidence needs of the axis: δ from its estimate.
 
     The branch is re-scored every EV_EVERY_S of motion over the evidence window (``ev``, see N_EV)
     with today's axis and δ; without magnetometers sooner and more often while the window is young
@@ -308,9 +307,9 @@ def heading_and_branch(
             cur = int(st[A_BRANCH])
             other = 1 - cur
             # the scores are only as good as the δ they use: the gyro evidence decides only on a
-            # cloud gathered on one estimate (``axis_ok``) without a magnetometer, a converged axis
+            # cloud gathered on one estimate (``axis_formed``) without a magnetometer, a converged axis
             # to overrule the magnetometer's prior
-            trusted = converged if mag_recent else axis_ok
+            trusted = converged if mag_recent else axis_formed
             # the early fit, where there is one, keeps the current branch or is against it
             has_early = psi_early == psi_early
             early_keeps = has_early and abs(wrap_pi(st[A_DELTA] + cur * math.pi - psi_early)) <= 0.5 * math.pi
@@ -338,9 +337,9 @@ def heading_and_branch(
             )
             # ... and where the gyros do not keep the current branch, the knee's acceleration as seen
             # from both sensors (planar motion about a horizontal axis: the gyros cannot tell). The
-            # joint-centre fit uses δ, not the axis: a roughly known axis will do
+            # joint-centre fit uses δ, not the axis: a cloud gathered on one estimate will do
             accel = (
-                axis_ok
+                axis_formed
                 and not (trusted and branch_decisive(cfg, st, cur, False))
                 and _joint_decisive(cfg, st, other)
             )
@@ -353,7 +352,7 @@ def heading_and_branch(
                 # fit moved to the other branch's heading at 4.7 s, flip ratio 20, against a
                 # joint-centre window 3.6 times in favour of the current branch, t = -8; it
                 # switched and read 25° off)
-                kept = _kept(cfg, st, cur, trusted, axis_ok, False)
+                kept = _kept(cfg, st, cur, trusted, axis_formed, False)
                 if abs(wrap_pi(st[A_DELTA] + cur * math.pi - psi_fit)) > 0.5 * math.pi and not kept:
                     st[A_BRANCH] = float(other)
                     restart_flexion_sign(st)
@@ -369,7 +368,7 @@ def heading_and_branch(
                 # ... and so do the accelerometers (a seated extension with one sensor's north turned
                 # from the first sample: neither the gyros nor the relative-orientation fit can
                 # refute it there, the knee's acceleration can)
-                kept = _kept(cfg, st, cur, trusted, axis_ok, True)
+                kept = _kept(cfg, st, cur, trusted, axis_formed, True)
                 if preferred != cur and not kept:
                     st[A_BRANCH] = float(preferred)
                     restart_flexion_sign(st)

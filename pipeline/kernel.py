@@ -145,9 +145,10 @@ def run_block(
         mag_ok = mag_recent and not refuted
         # the branch evidence needs the axis only through δ (before convergence each branch is
         # scored on its own line): a cloud gathered on one estimate will do. Free leg motion, 6D,
-        # seed 0: the estimate within 5° of both axes for 0.5 s at spreads of 24-44° (a minority of
-        # particles elsewhere), the branch wrong and waiting for 20°, the output at half the angle
-        axis_ok = (
+        # seed 0: the estimate within 6° of both axes (j2 briefly 13-25°) for 0.5 s at spreads of
+        # 24-44° (a minority of particles elsewhere), the branch wrong and waiting for 20°, the
+        # output at half the angle
+        axis_formed = (
             asc[S_CONVERGED] != 0.0
             or max(asc[S_SPREAD1], asc[S_SPREAD2]) < AXIS_FORMED_FACTOR * kcfg[K_CONV_HINT]
         )
@@ -163,7 +164,7 @@ def run_block(
         delta_prev = kst[A_DELTA_FULL]
         events |= heading_and_branch(
             kcfg, kst, r1, r2, est[0], est[1], g1[k], g2[k], dt, not still, asc[S_CONVERGED] != 0.0,
-            mag_ok, work, q1[k], ev, axis_ok, a1[k], a2[k], jrow, psi_fit, psi_early,
+            mag_ok, work, q1[k], ev, axis_formed, a1[k], a2[k], jrow, psi_fit, psi_early,
         )  # fmt: skip
         rotz_matrix(kst[A_DELTA_FULL], rz)
         if thesis:

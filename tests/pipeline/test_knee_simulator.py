@@ -297,9 +297,10 @@ def test_short_free_motion_with_soft_tissue_and_magnetometers() -> None:
 
 def test_free_motion_without_magnetometers_takes_the_branch_once_the_cloud_has_gathered() -> None:
     """12 s of free leg motion, 6D, seed 9: at 3.0-3.5 s the estimate is within 5° of both axes
-    while a minority of particles elsewhere keeps the spread at 19-43°. The branch scores (each
-    branch on its own line) need only δ from the estimate; gated on a 20° cloud they waited, on the
-    wrong branch, and that half second read 21° rms off (whole RMSE 5.1° before, 2.2° now)."""
+    (on average) while a minority of particles elsewhere keeps the spread at 13-42° until 3.3 s.
+    The branch scores (each branch on its own line) need only δ from the estimate; gated on a 20°
+    cloud they waited, on the wrong branch, and that half second read 21° rms off (whole RMSE 5.1°
+    on b2cfa18, 2.2° now)."""
     truth, result = _run(9, exercise="free", magnetometer=False, duration_s=12.0)
     err = result.angle_deg - truth.angle_deg
     assert _rmse(err, remove_offset=True) < 3.5
