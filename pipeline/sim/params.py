@@ -38,7 +38,8 @@ class SimParams:
             for the whole recording (a local field, a magnet in the strap): both sensors deliver, the
             field's norm and dip are right, and their relative heading is wrong from the first sample.
         soft_tissue: wobble of each sensor on its bone: 1-3° and 2-6 mm at 0.5-3 Hz plus 0.2-0.4° and
-            0.3 mm of 5-15 Hz skin vibration.
+            0.3 mm of 5-15 Hz skin vibration, at full amplitude while the leg moves (from 30°/s of
+            thigh or shank rate), a tenth in a held pose (``pipeline.sim.sensors.tissue_envelope``).
         off_axis_deg: ab/adduction and internal/external rotation (deg at 90° flexion) coupled to flexion.
         heel_strike_g: walking only: peak acceleration (g, along the segment) of the shock each heel
             strike sends up the shank sensor, a third of it at the thigh, with a small rotational jolt

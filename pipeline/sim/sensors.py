@@ -40,6 +40,14 @@ IMPACT_SIGMA_S = 0.010
 IMPACT_ROT_RAD_PER_G = 0.15 * np.pi / 180.0
 #: Duration (s) of a sensor slip (re-mounting), a smooth transition between the two mountings.
 SLIP_DURATION_S = 0.3
+#: Segment rate (rad/s) from which the soft tissue wobbles at its full amplitude; slower, less.
+TISSUE_FULL_RATE_RAD_S = 30.0 * np.pi / 180.0
+#: Share of the full wobble left in a held pose (a squat's hold, a seated rest, standing).
+TISSUE_REST_SHARE = 0.1
+#: Window (s, relative to each time) over which the segments' rates drive the wobble: it starts with
+#: the motion and dies out over half a second after the segment stops.
+TISSUE_WINDOW_S = (-0.5, 0.1)
+_TISSUE_STEPS = 6
 _DEG = np.pi / 180.0
 _Y = np.array([0.0, 1.0, 0.0])
 
@@ -227,7 +235,7 @@ def sensor_poses(
     off1 = np.broadcast_to(world.r1, (t_global.shape[0], 3))
     off2 = np.broadcast_to(world.r2, (t_global.shape[0], 3))
     if world.wobble is not None:
-        (w1, w2), act = world.wobble, seg.activity[:, None]
+        (w1, w2), act = world.wobble, tissue_envelope(motion, t_global - t_start, seg.activity)[:, None]
         rv1 = act * np.stack([s(t_global) for s in w1[:3]], -1)
         rv2 = act * np.stack([s(t_global) for s in w2[:3]], -1)
         R1 = R1 @ exp_so3(rv1)
@@ -249,6 +257,29 @@ def sensor_poses(
     p1 = seg.p_knee + np.einsum("mij,mj->mi", seg.R_thigh, off1)
     p2 = seg.p_knee + np.einsum("mij,mj->mi", seg.R_shank, off2)
     return R1, R2, p1, p2, seg, A2
+
+
+def tissue_envelope(motion: Motion, tt: FloatArray, activity: FloatArray) -> FloatArray:
+    """Amplitude (M,) in [0, 1] of the soft-tissue wobble at local times tt (M,) s.
+
+    Soft-tissue artefact is driven by the segment's own motion and the muscles moving it (Leardini
+    et al. 2005): full from ``TISSUE_FULL_RATE_RAD_S`` of thigh or shank rate, averaged over
+    ``TISSUE_WINDOW_S`` (so it rises with the motion and fades after it), down to
+    ``TISSUE_REST_SHARE`` in a held pose; times the exercise's ``activity``. A wobble at full amplitude
+    through a held pose would be 25°/s of non-hinge rate with the leg still.
+    """
+    lo, hi = TISSUE_WINDOW_S
+    offsets = np.linspace(lo, hi, _TISSUE_STEPS + 1)
+    dt = (hi - lo) / _TISSUE_STEPS
+    m = tt.shape[0]
+    seg = motion.poses((tt[None, :] + offsets[:, None]).ravel())
+    rate = np.zeros(m)
+    for R in (seg.R_thigh, seg.R_shank):
+        Rk = R.reshape(_TISSUE_STEPS + 1, m, 3, 3)
+        turn = np.linalg.norm(log_so3(np.swapaxes(Rk[:-1], -1, -2) @ Rk[1:]), axis=-1) / dt
+        rate = np.maximum(rate, turn.mean(axis=0))
+    drive = smootherstep(rate / TISSUE_FULL_RATE_RAD_S)
+    return activity * (TISSUE_REST_SHARE + (1.0 - TISSUE_REST_SHARE) * drive)
 
 
 def measure(

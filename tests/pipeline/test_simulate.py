@@ -354,6 +354,28 @@ def test_soft_tissue_wobble_is_small_and_band_limited() -> None:
     assert 3.0 < rms < 40.0
 
 
+def test_soft_tissue_wobbles_with_the_motion_and_settles_in_a_held_pose() -> None:
+    """Seated extensions: the wobble's non-hinge rate in the seated rests (the leg still for 0.6 s
+    and more) is a small share of that while the knee moves; before, it wobbled at full amplitude
+    through every rest (25°/s of non-hinge rate with the leg still)."""
+    for seed in (0, 1, 2):
+        kw: dict[str, Any] = dict(exercise="knee_extension", duration_s=20.0, magnetometer=False)
+        base = sim(seed, **kw)
+        soft = sim(seed, soft_tissue=True, **kw)
+        extra = np.linalg.norm(soft.recording.gyr2 - base.recording.gyr2, axis=1)
+        t = base.truth.t
+        rate = np.abs(np.gradient(np.radians(base.truth.angle_deg), t))
+        seated = t > 6.0  # sat down by 5.5 s
+        moving = seated & (rate > 0.5)
+        # still for the past 0.6 s (the wobble dies out over half a second after the motion)
+        recent = np.convolve(rate > 1e-3, np.ones(60), mode="full")[: t.shape[0]]
+        held = seated & (recent == 0)
+        assert held.sum() > 100 and moving.sum() > 100
+        rms_held = np.sqrt(np.mean(extra[held] ** 2))
+        rms_moving = np.sqrt(np.mean(extra[moving] ** 2))
+        assert rms_held < 0.2 * rms_moving, (seed, rms_held, rms_moving)
+
+
 def test_irregular_timestamps() -> None:
     s = sim(15, exercise="squats", irregular_dt=True)
     dt = np.diff(s.recording.t)
