@@ -52,6 +52,7 @@ from pipeline.angle_state import (
     A_DELTA_FULL,
     A_E0,
     A_E1,
+    A_E_T,
     A_EV_N,
     A_EV_POS,
     A_F_PRE,
@@ -152,6 +153,7 @@ def note_gap(st: FloatArray) -> None:
     st[A_HC_S] = 0.0
     st[A_E0] = 0.0
     st[A_E1] = 0.0
+    st[A_E_T] = 0.0
     st[A_EV_N] = 0.0  # the window's rows are in the old headings' frames
     st[A_EV_POS] = 0.0
     st[A_T_CONV] = 0.0
@@ -167,6 +169,7 @@ def note_north_lost(st: FloatArray) -> None:
     branch stay: the filters keep the heading they had."""
     st[A_E0] = 0.0
     st[A_E1] = 0.0
+    st[A_E_T] = 0.0
     st[A_EV_N] = 0.0
     st[A_EV_POS] = 0.0
     st[A_NORTH_LOST] = 1.0

@@ -47,7 +47,9 @@ K_JOINT_WEAK = 20
 K_JOINT_LEVER = 21
 K_IMPOSSIBLE = 22
 K_IMPOSSIBLE_HOLD = 23
-N_KCFG = 24
+K_BRANCH_T = 24
+K_BRANCH_STRONG = 25
+N_KCFG = 26
 
 # --- state indices ---
 A_T = 0  # s since the first sample
@@ -120,7 +122,8 @@ A_LOCK_DELTA = A_F_PRE + 1  # δ + branch·π (rad) that f was locked under, fol
 A_MAG_REFUTED = A_LOCK_DELTA + 1  # 1: the magnetometers' branch read an impossible angle (for good)
 A_NORTH_LOST = A_MAG_REFUTED + 1  # 1: the magnetometers were dropped (the branch then scored as usual)
 A_FLEX_SPREAD = A_NORTH_LOST + 1  # axis spread (rad) A_FLEX_POS / NEG were gathered from (0: none yet)
-N_ASTATE = A_FLEX_SPREAD + 1
+A_E_T = A_FLEX_SPREAD + 1  # t statistic of the gyro branch residuals' difference (> 0 favours branch 0)
+N_ASTATE = A_E_T + 1
 EV_JOINT = 10  # first joint-evidence column of the window rows
 
 
@@ -170,6 +173,14 @@ class AngleParams:
     # relative rate and the axis): in planar motion about a horizontal axis both branches fit alike
     # and their residuals differ only by noise and axis error
     branch_min_separation: float = 0.01
+    # ... and consistently so over the window: the t statistic of the per-row difference over blocks
+    # of it (``pipeline.heading.score_branches``) at least this. Soft tissue, off-axis rotation and
+    # an axis still being found leave both branches off the line by amounts that differ at random,
+    # block to block; a segment that barely turns (the shank in a sit-down) leaves nothing else
+    branch_t_min: float = 2.0
+    # ... unless the residual is below this share of the other's (by so much that a few quiet blocks
+    # cannot hide it: the real hinge after a gap, a window of 0.4 s at a ratio of 0.002, t = 2.0)
+    branch_strong_ratio: float = 0.25
     fusion_tau_s: float = 0.3
     # while the axis is uncertain the gyro rate along it is as wrong as eq. 3.9: follow eq. 3.9 at
     # about the same pace, so the output catches up as soon as the axis is found
@@ -222,6 +233,8 @@ class AngleParams:
         c[K_HEADING_TAU_MIN] = self.heading_tau_min_s
         c[K_BRANCH_RATIO] = self.branch_switch_ratio
         c[K_BRANCH_SEP] = self.branch_min_separation
+        c[K_BRANCH_T] = self.branch_t_min
+        c[K_BRANCH_STRONG] = self.branch_strong_ratio
         c[K_FUSION_TAU] = self.fusion_tau_s
         c[K_STILL_GYR] = self.still_gyro_rad_s
         c[K_STILL_ACC] = self.still_acc_m_s2

@@ -21,6 +21,7 @@ from pipeline.angle_state import (
     A_DELTA,
     A_DELTA_FULL,
     A_E0,
+    A_E_T,
     A_EA0,
     A_EA_T,
     A_EV_EVAL,
@@ -41,6 +42,8 @@ from pipeline.angle_state import (
     EV_JOINT,
     K_BRANCH_RATIO,
     K_BRANCH_SEP,
+    K_BRANCH_STRONG,
+    K_BRANCH_T,
     K_HEADING_TAU,
     K_HEADING_TAU_MIN,
     K_JOINT_LEVER,
@@ -75,6 +78,8 @@ EV_EVERY_EARLY_S = 0.1
 EV_EARLY_ROWS = 100
 #: both segments' rates this dominated by one direction over the window: motion about one axis
 PLANAR_DOMINANCE = 0.95
+#: blocks of the window for the t statistic of the gyro branch evidence (at least 3 rows each)
+EV_T_BLOCKS = 8
 
 
 @nb.njit(cache=True)
@@ -100,6 +105,10 @@ def score_branches(
     coupling and soft tissue at the knee's rate; absolute residuals favoured the wrong branch over
     the whole first squat (6D, soft tissue, seed 11). Where the motion turns about several axes the
     plain residual stays (the real hinge moved at random started worse with the share).
+
+    st[A_E_T] := the t statistic of the per-row difference of the two residuals (branch 1 − branch
+    0, each from the line and scale above) over up to EV_T_BLOCKS blocks of the window (0 below two
+    blocks of 3 rows): how consistently the window favours branch 0 (> 0) or 1 (< 0).
     """
     r = np.empty((3, 3))
     u2b, tmp, v = work[3], work[4], work[5]
@@ -127,16 +136,21 @@ def score_branches(
                     scat[b, a, c] += v[a] * v[c]
             energy[b] += v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
     planar = min(dominant_direction(seg[0], tmp), dominant_direction(seg[1], tmp)) > PLANAR_DOMINANCE
+    lines = np.empty((2, 3))  # the line each branch's residual is taken from
     for b in range(2):
         if own_line:
-            lam = np.linalg.eigvalsh(scat[b])
+            lam, vec = np.linalg.eigh(scat[b])
             e = lam[0] + lam[1]
+            for k in range(3):
+                lines[b, k] = vec[k, 2]
         else:
             # Σ ‖v × j1‖² = tr S − j1ᵀ S j1 (j1 unit)
             e = scat[b, 0, 0] + scat[b, 1, 1] + scat[b, 2, 2]
             for a in range(3):
                 for c in range(3):
                     e -= j1[a] * scat[b, a, c] * j1[c]
+            for k in range(3):
+                lines[b, k] = j1[k]
         if planar:
             # motion about one axis: each branch's residual as a share of its own relative-rate
             # energy (the wrong branch's is the rigid-body mode, small, with a small residual)
@@ -144,6 +158,43 @@ def score_branches(
         else:
             st[A_E0 + b] = max(e, 0.0) / n
     st[A_EV_RATE] = sr / n
+    # the same residuals row by row, their difference (branch 1 − branch 0) averaged over blocks of
+    # the window, and its t statistic: > 0 favours branch 0
+    scale0 = 1.0 / max(energy[0], 1e-12) if planar else 1.0
+    scale1 = 1.0 / max(energy[1], 1e-12) if planar else 1.0
+    n_blocks = min(EV_T_BLOCKS, n // 3)
+    st[A_E_T] = 0.0
+    if n_blocks < 2:
+        return
+    per_block = n // n_blocks
+    blocks = np.zeros(n_blocks)
+    counts = np.zeros(n_blocks)
+    for i in range(n):
+        quat_to_matrix(ev[i, 6:10], r)
+        diff = 0.0
+        for b in range(2):
+            rotz(delta + b * math.pi, ev[i, 3:6], u2b)
+            for k in range(3):
+                tmp[k] = ev[i, k] - u2b[k]
+            along = 0.0
+            norm2 = 0.0
+            for k in range(3):
+                v[k] = r[0, k] * tmp[0] + r[1, k] * tmp[1] + r[2, k] * tmp[2]
+                along += lines[b, k] * v[k]
+                norm2 += v[k] * v[k]
+            e_row = (norm2 - along * along) * (scale1 if b == 1 else scale0)
+            diff += e_row if b == 1 else -e_row
+        blk = min(i // per_block, n_blocks - 1)
+        blocks[blk] += diff
+        counts[blk] += 1.0
+    mean = 0.0
+    for i in range(n_blocks):
+        blocks[i] /= counts[i]
+        mean += blocks[i] / n_blocks
+    var = 0.0
+    for i in range(n_blocks):
+        var += (blocks[i] - mean) ** 2 / (n_blocks - 1)
+    st[A_E_T] = mean / math.sqrt(var / n_blocks + 1e-300)
 
 
 @nb.njit(cache=True)
@@ -159,12 +210,21 @@ def branch_decisive(cfg: FloatArray, st: FloatArray, better: int, strict: bool) 
 
     ``strict`` (to overrule the magnetometer): a three times smaller ratio and larger separation;
     an axis a few degrees off in squats already tips the plain test, a heading error of > 90° that
-    only this can reveal is rare.
+    only this can reveal is rare. Either way the window must favour it consistently: the t
+    statistic of the per-row difference over blocks of the window (``A_E_T``, ``score_branches``)
+    above ``K_BRANCH_T``. A seated extension's sit-down, 6D with soft tissue (seed 6): the shank
+    barely turns, so the window says nothing about δ, yet the wobble left the wrong branch at 0.42
+    of the right one's residual (t = 1.4); the switch read the first extension mirrored.
     """
     e_b = st[A_E0 + better]
     e_o = st[A_E0 + 1 - better]
     k = 3.0 if strict else 1.0
-    return bool(e_b * k < cfg[K_BRANCH_RATIO] * e_o and e_o - e_b > k * cfg[K_BRANCH_SEP] * st[A_EV_RATE])
+    t = st[A_E_T] if better == 0 else -st[A_E_T]
+    return bool(
+        e_b * k < cfg[K_BRANCH_RATIO] * e_o
+        and e_o - e_b > k * cfg[K_BRANCH_SEP] * st[A_EV_RATE]
+        and (t > cfg[K_BRANCH_T] or e_b * k < cfg[K_BRANCH_STRONG] * e_o)
+    )
 
 
 @nb.njit(cache=True)

@@ -306,6 +306,18 @@ def test_free_motion_without_magnetometers_takes_the_branch_once_the_cloud_has_g
     assert _rmse(err, remove_offset=True) < 3.5
 
 
+def test_a_sit_down_without_magnetometers_does_not_pick_the_branch_on_soft_tissue() -> None:
+    """12 s of seated extensions, 6D, soft tissue, seed 6: in the sit-down the shank barely turns,
+    so the gyro window says nothing about the relative heading; the wobble alone left the wrong
+    branch at 0.42 of the right one's residual, inconsistently over the window (t = 1.4). Taken,
+    the first extension read mirrored until the impossible-angle switch (whole RMSE 26.9°); the
+    branch evidence must now favour a branch consistently (or overwhelmingly): 0.6°."""
+    truth, result = _run(
+        6, exercise="knee_extension", magnetometer=False, duration_s=12.0, soft_tissue=True, off_axis_deg=4.0
+    )
+    assert _rmse(result.angle_deg - truth.angle_deg, remove_offset=True) < 3.0
+
+
 def test_short_walks_without_magnetometers_take_the_heading_branch_within_the_first_stride() -> None:
     """12 s of walking, 6D: the heading branch is a coin toss at the first step. Scored only from
     0.5 s of motion and every 0.25 s, the wrong one read the first flexion mirrored for 0.4-0.6 s
