@@ -388,7 +388,8 @@ def angle_step(
     # an impossible knee angle under an undecided branch: the other branch it is (see max_plausible_deg)
     cur = int(st[A_BRANCH])
     roughly = spread_rad < AXIS_OK_FACTOR * cfg[K_CONV_HINT]
-    if roughly and abs(st[A_ALPHA]) > cfg[K_MAX_PLAUSIBLE] and not branch_decisive(cfg, st, cur, False):
+    kept = branch_decisive(cfg, st, cur, False, False)
+    if roughly and abs(st[A_ALPHA]) > cfg[K_MAX_PLAUSIBLE] and not kept:
         # beyond the impossible limit the hold runs down in K_IMPOSSIBLE_HOLD instead
         speed = 1.0
         if abs(st[A_ALPHA]) > cfg[K_IMPOSSIBLE]:

@@ -173,10 +173,11 @@ class AngleParams:
     # relative rate and the axis): in planar motion about a horizontal axis both branches fit alike
     # and their residuals differ only by noise and axis error
     branch_min_separation: float = 0.01
-    # ... and consistently so over the window: the t statistic of the per-row difference over blocks
-    # of it (``pipeline.heading.score_branches``) at least this. Soft tissue, off-axis rotation and
-    # an axis still being found leave both branches off the line by amounts that differ at random,
-    # block to block; a segment that barely turns (the shank in a sit-down) leaves nothing else
+    # ... and, for the gyros to switch on their own, consistently so over the window: the t
+    # statistic of the per-row difference over blocks of it (``pipeline.heading.score_branches``)
+    # at least this. Soft tissue, off-axis rotation and an axis still being found leave both
+    # branches off the line by amounts that differ at random, block to block; a segment that barely
+    # turns (the shank in a sit-down) leaves nothing else
     branch_t_min: float = 2.0
     # ... unless the residual is below this share of the other's (by so much that a few quiet blocks
     # cannot hide it: the real hinge after a gap, a window of 0.4 s at a ratio of 0.002, t = 2.0)

@@ -205,16 +205,23 @@ def magnetometer_branch(delta: float) -> int:
 
 
 @nb.njit(cache=True)
-def branch_decisive(cfg: FloatArray, st: FloatArray, better: int, strict: bool) -> bool:
+def branch_decisive(cfg: FloatArray, st: FloatArray, better: int, strict: bool, switch: bool) -> bool:
     """Does the window clearly favour branch ``better`` over the other one?
 
     ``strict`` (to overrule the magnetometer): a three times smaller ratio and larger separation;
     an axis a few degrees off in squats already tips the plain test, a heading error of > 90° that
-    only this can reveal is rare. Either way the window must favour it consistently: the t
-    statistic of the per-row difference over blocks of the window (``A_E_T``, ``score_branches``)
-    above ``K_BRANCH_T``. A seated extension's sit-down, 6D with soft tissue (seed 6): the shank
-    barely turns, so the window says nothing about δ, yet the wobble left the wrong branch at 0.42
-    of the right one's residual (t = 1.4); the switch read the first extension mirrored.
+    only this can reveal is rare.
+
+    ``switch`` (the gyros switching on their own): the window must also favour ``better``
+    consistently, the t statistic of the per-row difference over blocks of the window (``A_E_T``,
+    ``score_branches``) above ``K_BRANCH_T``, or overwhelmingly (a residual below
+    ``K_BRANCH_STRONG`` of the other's). A seated extension's sit-down, 6D with soft tissue (seed
+    6): the shank barely turns, so the window says nothing about δ, yet the wobble left the wrong
+    branch at 0.42 of the right one's residual (t = 1.4); the switch read the first extension
+    mirrored. Keeping the current branch against other evidence needs no more than the ratio: in
+    walking the blocks (a few rows each in a young window) fall in different phases of the stride,
+    and after a slip a window favouring the right branch 3:1 at t = 1.2 lost to misled
+    accelerometers (6D slip set seed 18, 24° after the slip).
     """
     e_b = st[A_E0 + better]
     e_o = st[A_E0 + 1 - better]
@@ -223,7 +230,7 @@ def branch_decisive(cfg: FloatArray, st: FloatArray, better: int, strict: bool) 
     return bool(
         e_b * k < cfg[K_BRANCH_RATIO] * e_o
         and e_o - e_b > k * cfg[K_BRANCH_SEP] * st[A_EV_RATE]
-        and (t > cfg[K_BRANCH_T] or e_b * k < cfg[K_BRANCH_STRONG] * e_o)
+        and (not switch or t > cfg[K_BRANCH_T] or e_b * k < cfg[K_BRANCH_STRONG] * e_o)
     )
 
 
@@ -258,7 +265,7 @@ def _kept(cfg: FloatArray, st: FloatArray, cur: int, trusted: bool, axis_formed:
     """Does the evidence keep branch ``cur`` against a prior or a fit: decisive gyros on a trusted
     axis (``strict`` against the magnetometers' prior), or decisive accelerometers on a cloud
     gathered on one estimate?"""
-    gyros = trusted and branch_decisive(cfg, st, cur, strict)
+    gyros = trusted and branch_decisive(cfg, st, cur, strict, False)
     return bool(gyros or (axis_formed and _joint_decisive(cfg, st, cur)))
 
 
@@ -379,7 +386,7 @@ def heading_and_branch(
                 has_early
                 and not early_keeps
                 and _joint_favours(cfg, st, other)
-                and not (trusted and branch_decisive(cfg, st, cur, False))
+                and not (trusted and branch_decisive(cfg, st, cur, False, False))
             )
             # ... or decisive gyros the accelerometers do not clearly contradict (in near-planar
             # motion the gyro residuals differ by axis error and soft tissue only, the knee's
@@ -391,7 +398,7 @@ def heading_and_branch(
             # angle read 60° low in between)
             gyros = (
                 trusted
-                and branch_decisive(cfg, st, other, mag_recent)
+                and branch_decisive(cfg, st, other, mag_recent, True)
                 and not _joint_favours(cfg, st, cur)
                 and (not early_keeps or _joint_favours(cfg, st, other))
             )
@@ -400,7 +407,7 @@ def heading_and_branch(
             # joint-centre fit uses δ, not the axis: a cloud gathered on one estimate will do
             accel = (
                 axis_formed
-                and not (trusted and branch_decisive(cfg, st, cur, False))
+                and not (trusted and branch_decisive(cfg, st, cur, False, False))
                 and _joint_decisive(cfg, st, other)
             )
             if psi_fit == psi_fit:

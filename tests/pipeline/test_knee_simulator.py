@@ -310,8 +310,9 @@ def test_a_sit_down_without_magnetometers_does_not_pick_the_branch_on_soft_tissu
     """12 s of seated extensions, 6D, soft tissue, seed 6: in the sit-down the shank barely turns,
     so the gyro window says nothing about the relative heading; the wobble alone left the wrong
     branch at 0.42 of the right one's residual, inconsistently over the window (t = 1.4). Taken,
-    the first extension read mirrored until the impossible-angle switch (whole RMSE 26.9°); the
-    branch evidence must now favour a branch consistently (or overwhelmingly): 0.6°."""
+    the first extension read mirrored until the impossible-angle switch (whole RMSE 26.9°). For the
+    gyros to switch, the window must now favour the other branch consistently (or
+    overwhelmingly): 0.6°."""
     truth, result = _run(
         6, exercise="knee_extension", magnetometer=False, duration_s=12.0, soft_tissue=True, off_axis_deg=4.0
     )
