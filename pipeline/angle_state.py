@@ -20,6 +20,8 @@ from numpy.typing import NDArray
 from pipeline.joint_center import N_JCOL
 from pipeline.timebase import MAX_GAP_S
 
+GRAVITY_M_S2 = 9.81
+
 FloatArray = NDArray[np.float64]
 
 # --- configuration indices ---
@@ -123,7 +125,8 @@ A_MAG_REFUTED = A_LOCK_DELTA + 1  # 1: the magnetometers' branch read an impossi
 A_NORTH_LOST = A_MAG_REFUTED + 1  # 1: the magnetometers were dropped (the branch then scored as usual)
 A_FLEX_SPREAD = A_NORTH_LOST + 1  # axis spread (rad) A_FLEX_POS / NEG were gathered from (0: none yet)
 A_E_T = A_FLEX_SPREAD + 1  # t statistic of the gyro branch residuals' difference (> 0 favours branch 0)
-N_ASTATE = A_E_T + 1
+A_REST_N = A_E_T + 1  # 2 slots: each sensor's ‖acc‖ at rest (m/s²), see zero_pose.is_still
+N_ASTATE = A_REST_N + 2
 EV_JOINT = 10  # first joint-evidence column of the window rows
 
 
@@ -187,7 +190,10 @@ class AngleParams:
     # about the same pace, so the output catches up as soon as the axis is found
     fusion_tau_unconverged_s: float = 0.3
     still_gyro_rad_s: float = 0.15
-    still_acc_m_s2: float = 0.6  # | ‖acc‖ − g | below this for both sensors
+    # | ‖acc‖ − n | below this for both sensors, n each sensor's ‖acc‖ at rest: g, then followed
+    # while its gyroscopes are still (an uncalibrated accelerometer reads g off by its offset's
+    # share along gravity: the MPU-9250 allows ±0.8 m/s² per axis; pipeline.zero_pose.is_still)
+    still_acc_m_s2: float = 0.6
     zero_pose_window_s: float = 1.0
     auto_zero_pose: bool = True
     auto_zero_pose_within_s: float = 5.0
@@ -268,6 +274,7 @@ def new_angle_state() -> tuple[FloatArray, FloatArray, FloatArray]:
     st[A_MAG_T] = -math.inf
     st[A_PRE_MIN] = st[A_WIN_MIN] = math.inf
     st[A_RING : A_RING + N_RING] = math.inf
+    st[A_REST_N] = st[A_REST_N + 1] = GRAVITY_M_S2
     zq = np.zeros((6, 4))
     zq[ZQ1, 0] = zq[ZQ2, 0] = 1.0
     return st, zq, np.zeros((N_EV, EV_JOINT + N_JCOL))

@@ -8,8 +8,9 @@ at the offset's rate, and the knee axis and angle stages see it in every rate: s
 extensions with offsets of std 2.9°/s per axis read 67° (9D) and 100° (6D) off at t ≥ 10 s
 (BENCHMARKS.md, session 15).
 
-Both sensors still for a second (the angle stage's stillness: every rate below ``still_gyro_rad_s``,
-specific force within ``still_acc_m_s2`` of g) give each gyroscope's offset as its mean rate. A
+Both sensors still for a second (the angle stage's stillness, ``pipeline.zero_pose.still_step``:
+every rate below ``still_gyro_rad_s``, specific force within ``still_acc_m_s2`` of its norm at
+rest) give each gyroscope's offset as its mean rate. A
 sensor whose mean exceeds ``LIMIT_FROM_DEG_S`` on an axis, and whose accelerometer confirms that it
 did not turn (``StillSecondOffsets``), gets a filter that estimates its bias within
 ±WIDE_LIMIT_DEG_S, started from that mean (``OrientationFilter.widen_bias``); offsets within the
@@ -27,6 +28,9 @@ from collections import deque
 import numpy as np
 from numpy.typing import NDArray
 
+from pipeline.angle_state import GRAVITY_M_S2
+from pipeline.zero_pose import still_rows, still_step
+
 FloatArray = NDArray[np.float64]
 
 #: a mean rate beyond this (deg/s, any axis) in the first still second is an offset the filters'
@@ -37,7 +41,7 @@ LIMIT_FROM_DEG_S = 1.5
 WIDE_LIMIT_DEG_S = 8.0
 #: rows averaged at each end of the window for the accelerometer test (sensor noise and sway)
 N_EDGE = 16
-G = 9.81
+G = GRAVITY_M_S2
 
 
 class StillSecondOffsets:
@@ -54,7 +58,8 @@ class StillSecondOffsets:
 
     Args:
         window_s: still time needed (s).
-        gyro_lim: largest rate norm (rad/s) of a still sensor. acc_lim: largest | ‖a‖ − g | (m/s²).
+        gyro_lim: largest rate norm (rad/s) of a still sensor. acc_lim: largest | ‖a‖ − its norm at
+            rest | (m/s², see ``pipeline.zero_pose.still_step``).
     """
 
     def __init__(self, window_s: float, gyro_lim: float, acc_lim: float) -> None:
@@ -71,6 +76,10 @@ class StillSecondOffsets:
         self._tail: deque[tuple[FloatArray, FloatArray]] = deque(maxlen=N_EDGE)  # ... and its last rows
         self._sum = np.zeros((2, 3))
         self._n = 0
+        # the stillness test's state (``pipeline.zero_pose.still_step``): each sensor's ‖acc‖ at rest
+        # and the time of the last row seen
+        self._rest = np.full(2, GRAVITY_M_S2)
+        self._t_prev = math.nan
 
     def break_run(self) -> None:
         """A movement, or a gap in the data: the still run ends."""
@@ -92,7 +101,7 @@ class StillSecondOffsets:
             return None
         if t.shape[0] == 1:
             return 0 if self._observe_one(float(t[0]), g1[0], g2[0], a1[0], a2[0]) else None
-        still = self._still(g1, g2, a1, a2)
+        still = self._still(t, g1, g2, a1, a2)
         pos = 0
         while pos < t.shape[0]:
             k = self._scan(t[pos:], g1[pos:], g2[pos:], a1[pos:], a2[pos:], still[pos:])
@@ -133,15 +142,9 @@ class StillSecondOffsets:
         return end if done.size else None
 
     def _observe_one(self, t: float, g1: FloatArray, g2: FloatArray, a1: FloatArray, a2: FloatArray) -> bool:
-        lim2 = self.gyro_lim * self.gyro_lim
-        n1 = math.sqrt(a1[0] * a1[0] + a1[1] * a1[1] + a1[2] * a1[2])
-        n2 = math.sqrt(a2[0] * a2[0] + a2[1] * a2[1] + a2[2] * a2[2])
-        still = (
-            g1[0] * g1[0] + g1[1] * g1[1] + g1[2] * g1[2] < lim2
-            and g2[0] * g2[0] + g2[1] * g2[1] + g2[2] * g2[2] < lim2
-            and abs(n1 - G) < self.acc_lim
-            and abs(n2 - G) < self.acc_lim
-        )
+        dt = t - self._t_prev if self._t_prev == self._t_prev else 0.0
+        self._t_prev = t
+        still = still_step(self.gyro_lim, self.acc_lim, self._rest, dt, g1, g2, a1, a2)
         if not still:
             self.break_run()
             return False
@@ -155,18 +158,14 @@ class StillSecondOffsets:
         self._n += 1
         return t - self._t0 >= self.window_s and self._settle(t)
 
-    def _still(self, g1: FloatArray, g2: FloatArray, a1: FloatArray, a2: FloatArray) -> NDArray[np.bool_]:
-        # the angle stage's test (pipeline.zero_pose.is_still, compiled, one row) written out twice here,
-        # per row and per block, with the same operations: both forms must decide on the same row
-        lim2 = self.gyro_lim * self.gyro_lim
-        n1 = np.sqrt(a1[:, 0] * a1[:, 0] + a1[:, 1] * a1[:, 1] + a1[:, 2] * a1[:, 2])
-        n2 = np.sqrt(a2[:, 0] * a2[:, 0] + a2[:, 1] * a2[:, 1] + a2[:, 2] * a2[:, 2])
-        return (
-            (g1[:, 0] * g1[:, 0] + g1[:, 1] * g1[:, 1] + g1[:, 2] * g1[:, 2] < lim2)
-            & (g2[:, 0] * g2[:, 0] + g2[:, 1] * g2[:, 1] + g2[:, 2] * g2[:, 2] < lim2)
-            & (np.abs(n1 - G) < self.acc_lim)
-            & (np.abs(n2 - G) < self.acc_lim)
-        )
+    def _still(
+        self, t: FloatArray, g1: FloatArray, g2: FloatArray, a1: FloatArray, a2: FloatArray
+    ) -> NDArray[np.bool_]:
+        # the angle stage's test (pipeline.zero_pose.still_step), row by row in either form, from
+        # this detector's own state: both forms decide on the same row
+        still = still_rows(self.gyro_lim, self.acc_lim, self._rest, self._t_prev, t, g1, g2, a1, a2)
+        self._t_prev = float(t[-1])
+        return still
 
     def _begin(self, t: float) -> None:
         self._t0 = t

@@ -119,7 +119,7 @@ def run_block(
         kst[A_T] += dt
         quat_to_matrix(q1[k], r1)
         quat_to_matrix(q2[k], r2)
-        still = is_still(kcfg, g1[k], g2[k], a1[k], a2[k])
+        still = is_still(kcfg, kst, dt, g1[k], g2[k], a1[k], a2[k])
         events = track_zero_pose(kcfg, kst, zq, t[k], still, q1[k], q2[k])
         if mag[k] != 0.0:
             kst[A_MAG_T] = t[k]

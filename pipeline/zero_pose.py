@@ -28,6 +28,7 @@ from pipeline.angle_state import (
     A_LOCK_NEG,
     A_LOCK_POS,
     A_PREV_T,
+    A_REST_N,
     A_SIGN,
     A_T,
     A_T_CONV,
@@ -36,6 +37,7 @@ from pipeline.angle_state import (
     CUR1,
     CUR2,
     EV_ZERO_POSE,
+    GRAVITY_M_S2,
     K_STILL_ACC,
     K_STILL_GYR,
     K_ZP_AUTO,
@@ -122,15 +124,62 @@ def _set_zero(zq: FloatArray, src1: int, src2: int) -> None:
             zq[row_out, k] = zq[row_in, k] / n
 
 
+#: s, how fast each sensor's ‖acc‖ at rest follows its readings while its gyroscopes are still
+REST_NORM_TAU_S = 1.0
+#: m/s², how far from g the ‖acc‖ at rest may go: beyond, it is no accelerometer offset
+REST_NORM_MAX_OFF = 2.0
+
+
 @nb.njit(cache=True)
-def is_still(cfg: FloatArray, g1: FloatArray, g2: FloatArray, a1: FloatArray, a2: FloatArray) -> bool:
-    """Both sensors still: small rates and specific force close to gravity."""
-    lim = cfg[K_STILL_GYR]
-    if g1[0] ** 2 + g1[1] ** 2 + g1[2] ** 2 > lim * lim or g2[0] ** 2 + g2[1] ** 2 + g2[2] ** 2 > lim * lim:
+def still_step(
+    gyr_lim: float, acc_lim: float, rest: FloatArray, dt: float,
+    g1: FloatArray, g2: FloatArray, a1: FloatArray, a2: FloatArray,
+) -> bool:  # fmt: skip
+    """Both sensors still: every rate norm below ``gyr_lim`` (rad/s) and each ‖acc‖ within
+    ``acc_lim`` (m/s²) of that sensor's ‖acc‖ at rest, ``rest`` (2,) m/s², which starts at g and
+    follows the readings (time constant REST_NORM_TAU_S, within REST_NORM_MAX_OFF of g) while the
+    gyroscopes are still; it is updated here, after the test, with the row's interval dt (s).
+
+    An accelerometer offset b reads g off by about b's share along gravity at rest (the MPU-9250
+    allows ±0.8 m/s² per axis): compared with g itself, 1 m/s² in a random direction left the
+    standing start of simulated seated extensions never still on one sensor (0.58-0.83 m/s² off),
+    and the automatic zero took the seated rest (BENCHMARKS.md, session 27).
+    """
+    lim2 = gyr_lim * gyr_lim
+    if g1[0] ** 2 + g1[1] ** 2 + g1[2] ** 2 > lim2 or g2[0] ** 2 + g2[1] ** 2 + g2[2] ** 2 > lim2:
         return False
     n1 = math.sqrt(a1[0] ** 2 + a1[1] ** 2 + a1[2] ** 2)
     n2 = math.sqrt(a2[0] ** 2 + a2[1] ** 2 + a2[2] ** 2)
-    return bool(abs(n1 - 9.81) < cfg[K_STILL_ACC] and abs(n2 - 9.81) < cfg[K_STILL_ACC])
+    still = abs(n1 - rest[0]) < acc_lim and abs(n2 - rest[1]) < acc_lim
+    gain = min(1.0, max(dt, 0.0) / REST_NORM_TAU_S)
+    for i, n in ((0, n1), (1, n2)):
+        r = rest[i] + gain * (n - rest[i])
+        rest[i] = min(max(r, GRAVITY_M_S2 - REST_NORM_MAX_OFF), GRAVITY_M_S2 + REST_NORM_MAX_OFF)
+    return bool(still)
+
+
+@nb.njit(cache=True)
+def still_rows(
+    gyr_lim: float, acc_lim: float, rest: FloatArray, t_prev: float, t: FloatArray,
+    g1: FloatArray, g2: FloatArray, a1: FloatArray, a2: FloatArray,
+) -> NDArray[np.bool_]:  # fmt: skip
+    """``still_step`` row by row over t (N,) s, rates g (N, 3) and specific forces a (N, 3); t_prev
+    (s, NaN: none) is the time of the row before these. Returns (N,) bool."""
+    out = np.zeros(t.shape[0], dtype=np.bool_)
+    prev = t_prev
+    for k in range(t.shape[0]):
+        dt = t[k] - prev if prev == prev else 0.0
+        prev = t[k]
+        out[k] = still_step(gyr_lim, acc_lim, rest, dt, g1[k], g2[k], a1[k], a2[k])
+    return out
+
+
+@nb.njit(cache=True)
+def is_still(
+    cfg: FloatArray, st: FloatArray, dt: float, g1: FloatArray, g2: FloatArray, a1: FloatArray, a2: FloatArray
+) -> bool:
+    """Both sensors still (``still_step`` with the angle stage's limits and its A_REST_N)."""
+    return still_step(cfg[K_STILL_GYR], cfg[K_STILL_ACC], st[A_REST_N : A_REST_N + 2], dt, g1, g2, a1, a2)
 
 
 @nb.njit(cache=True)

@@ -260,3 +260,33 @@ def test_excursions_read_under_a_wide_cloud_do_not_hold_f_once_it_is_tight() -> 
     assert stage.st[state.A_FLEX_LOCKED] == 0.0  # below the 30° lock: the follow rule decided
     assert stage.st[state.A_FLEX] == 1.0
     assert math.isclose(out, 20.0, abs_tol=1.0), out
+
+
+def test_stillness_follows_each_accelerometers_norm_at_rest() -> None:
+    """``still_step``: a still sensor reading 0.8 m/s² over g (an uncalibrated offset along gravity)
+    counts as still within a third of a second, as it stays; a jolt of 1 m/s² along gravity does not
+    (sideways it barely changes the norm), nor do rates above the limit; a reading 3 m/s² off g is
+    no offset and never counts."""
+    from pipeline.zero_pose import still_rows
+
+    n = 200  # 2 s at 100 Hz
+    t = np.arange(n) * 0.01
+    g = np.zeros((n, 3))
+    a1 = np.tile([0.0, 0.0, 9.81], (n, 1))
+    a2 = np.tile([0.0, 0.0, 9.81 + 0.8], (n, 1))
+    still = still_rows(0.15, 0.6, np.full(2, 9.81), math.nan, t, g, g, a1, a2)
+    assert not still[0]
+    assert 0.2 < t[np.argmax(still)] < 0.35
+    assert still[np.argmax(still) :].all()
+    rest = np.full(2, 9.81)
+    still_rows(0.15, 0.6, rest, math.nan, t, g, g, a1, a2)
+    jolt = a2.copy()
+    jolt[100:110, 0] += 1.0  # sideways: 0.05 m/s² in norm, still
+    jolt[150:160, 2] += 1.0
+    s2 = still_rows(0.15, 0.6, rest.copy(), t[-1], t + 2.0, g, g, a1, jolt)
+    assert s2[:150].all() and not s2[150:160].any()
+    turning = g.copy()
+    turning[:, 1] = 0.2
+    assert not still_rows(0.15, 0.6, rest.copy(), t[-1], t + 2.0, turning, g, a1, a2).any()
+    far = np.tile([0.0, 0.0, 9.81 + 3.0], (n, 1))
+    assert not still_rows(0.15, 0.6, np.full(2, 9.81), math.nan, t, g, g, a1, far).any()

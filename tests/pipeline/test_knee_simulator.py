@@ -6,6 +6,7 @@ against regressions, they do not tune anything.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 
 import numpy as np
@@ -317,6 +318,22 @@ def test_a_sit_down_without_magnetometers_does_not_pick_the_branch_on_soft_tissu
         6, exercise="knee_extension", magnetometer=False, duration_s=12.0, soft_tissue=True, off_axis_deg=4.0
     )
     assert _rmse(result.angle_deg - truth.angle_deg, remove_offset=True) < 3.0
+
+
+def test_an_accelerometer_offset_does_not_move_the_automatic_zero_to_the_seated_rest() -> None:
+    """Seated extensions, 6D, the thigh's accelerometer offset by 0.8 m/s² along gravity at the
+    standing start (uncalibrated; the MPU-9250 allows ±0.8 m/s² per axis). Compared with g itself,
+    the standing start was never still and the first still window, the seated rest (the offset
+    there across gravity), became the zero: the extended knee read −87° (t ≥ 10 s RMSE 74-91° on
+    seeds 0-5). Each sensor's ‖acc‖ at rest is followed instead: 4-6° (the offset's tilt of the
+    seated thigh, 4.7°)."""
+    for seed in (0, 2):
+        sim = simulate(SimParams(exercise="knee_extension", magnetometer=False), np.random.default_rng(seed))
+        rec = sim.recording
+        offset = 0.8 * rec.acc1[0] / np.linalg.norm(rec.acc1[0])
+        result = process(dataclasses.replace(rec, acc1=rec.acc1 + offset), seed=seed)
+        late = sim.truth.t >= 10.0
+        assert _rmse((result.angle_deg - sim.truth.angle_deg)[late]) < 8.0, seed
 
 
 def test_short_walks_without_magnetometers_take_the_heading_branch_within_the_first_stride() -> None:
