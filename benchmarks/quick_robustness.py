@@ -24,7 +24,8 @@ sensor 2 that many ms late (its rows linearly interpolated at t − desync; two 
 clocks or links), ``gyro_scale_pct`` / ``acc_scale_pct`` give each axis of each sensor a
 sensitivity error drawn uniformly within ± that share, ``acc_bias_m_s2`` a constant offset of that
 size in a random direction per sensor (an uncalibrated MEMS accelerometer: the MPU-9250 allows
-±0.8 m/s² on x and y). ``off_axis_deg=15`` is
+±0.8 m/s² on x and y; the stillness test follows each accelerometer's norm at rest, so the offset
+no longer hides the standing start, but the tilt it gives the orientation stays). ``off_axis_deg=15`` is
 a knee's screw-home rotation at its large end (15° at 90° flexion). ``heel_strike_g`` only
 acts in walking (the other exercises have no foot contacts: their row repeats the soft-tissue one).
 """
