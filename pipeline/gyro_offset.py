@@ -41,7 +41,6 @@ LIMIT_FROM_DEG_S = 1.5
 WIDE_LIMIT_DEG_S = 8.0
 #: rows averaged at each end of the window for the accelerometer test (sensor noise and sway)
 N_EDGE = 16
-G = GRAVITY_M_S2
 
 
 class StillSecondOffsets:
@@ -199,7 +198,7 @@ class StillSecondOffsets:
             a0 = self._head[k] / self._n_head
             moved = tail[k] - a0
             predicted = -np.cross(mean[k] * span, a0)  # a rotation by the mean rate
-            if float(np.linalg.norm(predicted)) < lim * span * G:
+            if float(np.linalg.norm(predicted)) < lim * span * GRAVITY_M_S2:
                 continue  # about the vertical: the accelerometer cannot tell; left to the filter
             if float(np.linalg.norm(moved)) >= 0.5 * float(np.linalg.norm(moved - predicted)):
                 self.break_run()  # the sensor turned: a slow movement, not an offset

@@ -218,10 +218,10 @@ def branch_decisive(cfg: FloatArray, st: FloatArray, better: int, strict: bool, 
     ``K_BRANCH_STRONG`` of the other's). A seated extension's sit-down, 6D with soft tissue (seed
     6): the shank barely turns, so the window says nothing about δ, yet the wobble left the wrong
     branch at 0.42 of the right one's residual (t = 1.4); the switch read the first extension
-    mirrored. Keeping the current branch against other evidence needs no more than the ratio: in
-    walking the blocks (a few rows each in a young window) fall in different phases of the stride,
-    and after a slip a window favouring the right branch 3:1 at t = 1.2 lost to misled
-    accelerometers (6D slip set seed 18, 24° after the slip).
+    mirrored. Keeping the current branch against other evidence needs no more than the ratio:
+    after a slip a young walking window favouring the right branch 3:1 at t = 1.2 lost to misled
+    accelerometers (6D slip set seed 18, 24° after the slip), and on the real hinge after a gap a
+    window of 21 rows at a ratio of 0.002 had t = 1.99.
     """
     e_b = st[A_E0 + better]
     e_o = st[A_E0 + 1 - better]
